@@ -1,0 +1,71 @@
+"""Exception hierarchy of the allocator.
+
+Every error raised on purpose by :mod:`allocator` derives from :class:`AllocationError`, so a
+caller can catch one root. Subclasses say what went wrong and carry where (argument, sample).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "AllocationError",
+    "InvalidProblemError",
+    "InfeasibleError",
+    "SolverError",
+    "NotOptimalError",
+]
+
+
+class AllocationError(Exception):
+    """Root of every error raised by :mod:`allocator`."""
+
+
+class InvalidProblemError(AllocationError, ValueError):
+    """Malformed input: wrong shape, NaN/inf, negative weight, ...
+
+    Attributes
+    ----------
+    argument : str
+        Name of the offending argument.
+    """
+
+    def __init__(self, argument: str, message: str):
+        self.argument = argument
+        super().__init__(f"{argument}: {message}")
+
+
+class InfeasibleError(AllocationError):
+    """No force vector satisfies the dynamics together with the bounds.
+
+    Attributes
+    ----------
+    sample : int or None
+        Index (0-based) of the first sample found infeasible, if known.
+    violation : float or None
+        Least achievable violation of the bounds at that sample [N], if known.
+    """
+
+    def __init__(self, message: str, sample: int | None = None, violation: float | None = None):
+        self.sample = sample
+        self.violation = violation
+        super().__init__(message)
+
+
+class SolverError(AllocationError):
+    """A backend failed, crashed or returned something unusable.
+
+    Attributes
+    ----------
+    solver : str
+        Backend name.
+    status : object
+        The backend's native status, when there is one.
+    """
+
+    def __init__(self, solver: str, message: str, status: object = None):
+        self.solver = solver
+        self.status = status
+        super().__init__(f"{solver}: {message}")
+
+
+class NotOptimalError(SolverError):
+    """The backend stopped short of a certified optimum (gap or residuals too large)."""

@@ -1,0 +1,246 @@
+"""The allocation problem: per-sample dynamics ``J_t tau_t = b_t`` plus optional limits.
+
+The allocator knows nothing of the mechanism: it takes stacked arrays
+
+* ``J``: ``(T, 6, n)`` [m/m for force rows, m for moment rows] -- column ``k`` of ``J_t`` is the
+  unit wrench of leg ``k`` (force and moment about the reference point),
+* ``b``: ``(T, 6)`` [N, N·m] -- the wrench the legs must supply,
+
+and looks for forces ``tau``: ``(T, n)`` [N] with ``J_t tau_t = b_t`` for every sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .errors import InfeasibleError, InvalidProblemError
+
+__all__ = ["AllocationProblem", "null_space_split"]
+
+
+def _as_finite(name: str, value, shape_desc: str, ndim: int) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InvalidProblemError(name, f"not numeric ({err})") from err
+    if arr.ndim != ndim:
+        raise InvalidProblemError(name, f"expected shape {shape_desc}, got {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise InvalidProblemError(name, f"NaN or inf at index {where}")
+    return arr
+
+
+def _leg_vector(name: str, value, T: int, n: int, allow_inf: bool) -> np.ndarray | None:
+    """Normalise a per-leg quantity to ``(T, n)`` (accepts scalar, ``(n,)`` or ``(T, n)``)."""
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    if np.isnan(arr).any():
+        raise InvalidProblemError(name, "contains NaN")
+    if not allow_inf and not np.isfinite(arr).all():
+        raise InvalidProblemError(name, "contains inf")
+    try:
+        arr = np.broadcast_to(arr, (T, n)) if arr.ndim < 2 else arr
+    except ValueError as err:
+        raise InvalidProblemError(name, f"expected scalar, ({n},) or ({T}, {n}), got "
+                                  f"{np.shape(value)}") from err
+    if arr.shape != (T, n):
+        raise InvalidProblemError(name, f"expected scalar, ({n},) or ({T}, {n}), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def null_space_split(J: np.ndarray, b: np.ndarray, rank_tol: float = 1e-10):
+    r"""Split every sample's solution set as :math:`\tau_t = C_{2,t} + C_{1,t} x_t` (Eq. 25).
+
+    Parameters
+    ----------
+    J : (T, 6, n)
+    b : (T, 6)
+
+    Returns
+    -------
+    C2 : (T, n) [N]
+        Least-norm (Moore--Penrose) solution :math:`J_t^+ b_t`.
+    C1 : (T, n, n - 6)
+        Orthonormal basis of :math:`\ker J_t` (columns).
+    sigma_min : (T,)
+        Smallest singular value of each ``J_t``.
+
+    Raises
+    ------
+    InvalidProblemError
+        If some ``J_t`` has rank below 6 (relative tolerance ``rank_tol``).
+    """
+    U, s, Vt = np.linalg.svd(J, full_matrices=True)
+    rel = s[:, -1] / s[:, 0]
+    bad = np.flatnonzero(rel < rank_tol)
+    if bad.size:
+        raise InvalidProblemError("J", f"rank deficient at sample {int(bad[0])} "
+                                  f"(sigma_min/sigma_max = {rel[bad[0]]:.3g})")
+    coeff = np.einsum("tij,ti->tj", U, b) / s
+    C2 = np.einsum("tjk,tj->tk", Vt[:, :6, :], coeff)
+    C1 = np.transpose(Vt[:, 6:, :], (0, 2, 1))
+    return C2, np.ascontiguousarray(C1), s[:, -1]
+
+
+@dataclass(frozen=True)
+class AllocationProblem:
+    r"""Validated force-allocation problem.
+
+    Parameters
+    ----------
+    J : (T, 6, n)
+        Leg unit wrenches per sample (see module docstring).
+    b : (T, 6) [N, N·m]
+        Required wrench per sample.
+    lower, upper : float, (n,) or (T, n) [N], optional
+        Force bounds ``lower <= tau_t <= upper`` (may be asymmetric, ``±inf`` allowed).
+    max_mutation : float, (n,) or (T, n) [N], optional
+        Per-leg mutation bound ``|tau_tk - tau_(t-1)k| <= max_mutation_k`` for ``t >= 1``.
+    t : (T,) [s], optional
+        Sample times (only carried along, for output files).
+
+    Notes
+    -----
+    Validation raises :class:`~allocator.errors.InvalidProblemError` naming the argument;
+    bounds that are inconsistent with each other (``lower > upper``) are rejected here,
+    bounds that are inconsistent with the dynamics are detected by :meth:`check_bounds`.
+    """
+
+    J: np.ndarray
+    b: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    max_mutation: np.ndarray | None = None
+    t: np.ndarray | None = None
+    _meta: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        J = _as_finite("J", self.J, "(T, 6, n)", 3)
+        if J.shape[1] != 6 or J.shape[2] < 6 or J.shape[0] < 1:
+            raise InvalidProblemError("J", f"expected shape (T, 6, n) with n >= 6, got {J.shape}")
+        T, _, n = J.shape
+        b = _as_finite("b", self.b, "(T, 6)", 2)
+        if b.shape != (T, 6):
+            raise InvalidProblemError("b", f"expected shape ({T}, 6) to match J, got {b.shape}")
+        lower = _leg_vector("lower", self.lower, T, n, allow_inf=True)
+        upper = _leg_vector("upper", self.upper, T, n, allow_inf=True)
+        if lower is not None and upper is not None and (lower > upper).any():
+            t0, k0 = (int(i) for i in np.argwhere(lower > upper)[0])
+            raise InvalidProblemError("lower", f"lower > upper at sample {t0}, leg {k0}")
+        if lower is not None and np.isposinf(lower).any():
+            raise InvalidProblemError("lower", "contains +inf")
+        if upper is not None and np.isneginf(upper).any():
+            raise InvalidProblemError("upper", "contains -inf")
+        mm = _leg_vector("max_mutation", self.max_mutation, T, n, allow_inf=True)
+        if mm is not None and (mm <= 0).any():
+            raise InvalidProblemError("max_mutation", "must be > 0")
+        tt = None
+        if self.t is not None:
+            tt = _as_finite("t", self.t, "(T,)", 1)
+            if tt.shape != (T,):
+                raise InvalidProblemError("t", f"expected shape ({T},), got {tt.shape}")
+        object.__setattr__(self, "J", np.ascontiguousarray(J))
+        object.__setattr__(self, "b", np.ascontiguousarray(b))
+        object.__setattr__(self, "lower", lower)
+        object.__setattr__(self, "upper", upper)
+        object.__setattr__(self, "max_mutation", mm)
+        object.__setattr__(self, "t", tt)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_samples(self) -> int:
+        """Number of samples ``T``."""
+        return self.J.shape[0]
+
+    @property
+    def n_forces(self) -> int:
+        """Number of legs ``n``."""
+        return self.J.shape[2]
+
+    @property
+    def n_redundant(self) -> int:
+        """Degree of redundancy ``n - 6``."""
+        return self.n_forces - 6
+
+    @property
+    def has_bounds(self) -> bool:
+        """Whether any finite force bound is set."""
+        lo = self.lower is not None and np.isfinite(self.lower).any()
+        up = self.upper is not None and np.isfinite(self.upper).any()
+        return bool(lo or up)
+
+    # ------------------------------------------------------------ derived data
+    @cached_property
+    def _split(self):
+        return null_space_split(self.J, self.b)
+
+    @property
+    def least_norm(self) -> np.ndarray:
+        """Moore--Penrose forces ``C2``: ``(T, n)`` [N]."""
+        return self._split[0]
+
+    @property
+    def null_basis(self) -> np.ndarray:
+        """Orthonormal null-space bases ``C1``: ``(T, n, n - 6)``."""
+        return self._split[1]
+
+    @cached_property
+    def force_scale(self) -> float:
+        """A force unit for scaling solvers [N]: the peak least-norm force (at least 1 N)."""
+        return float(max(np.abs(self.least_norm).max(), 1.0))
+
+    def sample(self, t: int) -> AllocationProblem:
+        """The one-sample problem at index ``t`` (bounds kept, mutation bound dropped)."""
+        return AllocationProblem(
+            self.J[t : t + 1], self.b[t : t + 1],
+            None if self.lower is None else self.lower[t : t + 1],
+            None if self.upper is None else self.upper[t : t + 1],
+        )
+
+    # ------------------------------------------------------------ verification
+    def dynamics_residual(self, forces: np.ndarray) -> np.ndarray:
+        """``max_i |(J_t tau_t - b_t)_i|`` per sample, ``(T,)`` [N or N·m]."""
+        r = np.einsum("tin,tn->ti", self.J, forces) - self.b
+        return np.max(np.abs(r), axis=1)
+
+    def bound_violation(self, forces: np.ndarray) -> float:
+        """Largest violation of the force bounds [N] (0 when none is set or all hold)."""
+        v = 0.0
+        if self.lower is not None:
+            v = max(v, float(np.max(self.lower - forces, initial=0.0)))
+        if self.upper is not None:
+            v = max(v, float(np.max(forces - self.upper, initial=0.0)))
+        return v
+
+    def mutation_violation(self, forces: np.ndarray) -> float:
+        """Largest violation of the per-leg mutation bound [N] (0 when unset)."""
+        if self.max_mutation is None or forces.shape[0] < 2:
+            return 0.0
+        d = np.abs(np.diff(forces, axis=0)) - self.max_mutation[1:]
+        return float(max(d.max(), 0.0))
+
+    def check_bounds(self) -> None:
+        """Raise :class:`InfeasibleError` if some sample admits no force within the bounds.
+
+        Each sample is checked alone by a small LP minimising the largest bound violation;
+        the error names the first infeasible sample and its least violation [N].
+        """
+        if not self.has_bounds:
+            return
+        from .formulations.feasibility import least_bound_violation
+
+        viol = least_bound_violation(self)
+        tol = 1e-7 * self.force_scale
+        bad = np.flatnonzero(viol > tol)
+        if bad.size:
+            t0 = int(bad[0])
+            raise InfeasibleError(
+                f"force bounds infeasible: first at sample {t0}, least violation "
+                f"{viol[t0]:.6g} N ({bad.size} infeasible samples)", sample=t0,
+                violation=float(viol[t0]))

@@ -1,0 +1,152 @@
+"""Allocation results and the status enum shared by every backend."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .metrics import mutation, peak_force
+
+__all__ = ["Status", "Allocation", "Certificate"]
+
+
+class Status(enum.Enum):
+    """Outcome of an allocation, mapped from each backend's native codes."""
+
+    OPTIMAL = "optimal"
+    """Certified: relative gap and residuals within tolerance."""
+    INACCURATE = "inaccurate"
+    """The backend stopped near, but not certifiably at, the optimum."""
+    HEURISTIC = "heuristic"
+    """Feasible answer from a heuristic (PSO): no optimality claim."""
+    INFEASIBLE = "infeasible"
+    UNBOUNDED = "unbounded"
+    MAX_ITER = "max_iter"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Evidence of optimality.
+
+    Attributes
+    ----------
+    objective : float
+        Objective recomputed from the returned forces [N].
+    bound : float
+        Lower bound on the optimal objective (a dual objective) [N].
+    gap : float
+        ``(objective - bound) / max(|objective|, 1)``.
+    source : str
+        Where the bound comes from (e.g. ``"clarabel dual"``).
+    """
+
+    objective: float
+    bound: float
+    gap: float
+    source: str
+
+
+@dataclass(frozen=True)
+class Allocation:
+    r"""Forces allocated along a trajectory.
+
+    Attributes
+    ----------
+    forces : (T, n) [N]
+        Leg forces, positive when extending.
+    method : str
+        ``"least_norm"``, ``"minmax"``, ``"penalty"``, ``"constrained"``, ``"family"``.
+    solver : str
+        Backend that produced the forces.
+    status : Status
+    w : float
+        Penalty coefficient (0 where it does not apply).
+    horizon : str
+        ``"step"`` or ``"trajectory"``.
+    objective : float
+        The method's objective evaluated on ``forces`` [N].
+    certificate : Certificate or None
+        Dual bound and gap for exact methods; for horizon ``step`` the gap is the worst over
+        samples of the per-sample gaps.
+    solve_time, build_time : float [s]
+    info : dict
+        Backend specifics (iterations, stage values, ...).
+    """
+
+    forces: np.ndarray
+    method: str
+    solver: str
+    status: Status
+    w: float = 0.0
+    horizon: str = "step"
+    objective: float = float("nan")
+    certificate: Certificate | None = None
+    solve_time: float = 0.0
+    build_time: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    # ---- per-sample figures (SPEC §4)
+    @property
+    def H_t(self) -> np.ndarray:
+        """Largest leg force per sample, ``(T,)`` [N]."""
+        return peak_force(self.forces)
+
+    @property
+    def U_t(self) -> np.ndarray:
+        """Force mutation per sample, ``(T,)`` [N] (``U_0 = 0``)."""
+        return mutation(self.forces)
+
+    def V_t(self, w: float | None = None) -> np.ndarray:
+        """Per-sample penalty value ``H_t + w U_t`` (``w`` defaults to the result's own)."""
+        return self.H_t + (self.w if w is None else w) * self.U_t
+
+    @property
+    def H(self) -> float:
+        """``max_t H_t`` [N]."""
+        return float(self.H_t.max())
+
+    @property
+    def U(self) -> float:
+        """``max_t U_t`` [N]."""
+        return float(self.U_t.max())
+
+    @property
+    def V(self) -> float:
+        """``max_t V_t`` with the result's ``w`` [N]."""
+        return float(self.V_t().max())
+
+    @property
+    def gap(self) -> float | None:
+        """Relative optimality gap, or ``None`` for heuristics."""
+        return None if self.certificate is None else self.certificate.gap
+
+    def residuals(self, problem) -> dict[str, float]:
+        """Recompute feasibility from the forces.
+
+        Returns ``dynamics`` (max ``|J_t tau_t - b_t|`` [N, N·m]), ``dynamics_relative``
+        (divided by ``max |b|``), ``bounds`` and ``mutation`` (largest violations [N]).
+        """
+        r = problem.dynamics_residual(self.forces)
+        scale = max(float(np.abs(problem.b).max()), 1.0)
+        return {
+            "dynamics": float(r.max()),
+            "dynamics_relative": float(r.max()) / scale,
+            "bounds": problem.bound_violation(self.forces),
+            "mutation": problem.mutation_violation(self.forces),
+        }
+
+    def summary(self) -> str:
+        """One-screen text summary."""
+        gap = "n/a" if self.gap is None else f"{self.gap:.2e}"
+        return (
+            f"method   {self.method} (horizon {self.horizon}, w = {self.w:g})\n"
+            f"solver   {self.solver}  status {self.status.value}\n"
+            f"H        {self.H:.4f} N\n"
+            f"U        {self.U:.4f} N\n"
+            f"V        {self.V:.4f} N\n"
+            f"gap      {gap}\n"
+            f"time     solve {self.solve_time:.4f} s, build {self.build_time:.4f} s"
+        )

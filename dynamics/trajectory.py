@@ -1,0 +1,208 @@
+r"""Platform trajectories: pose samples with first and second time derivatives.
+
+A pose is ``q = (x, y, z, phi_x, phi_y, phi_z)`` [m, rad] of ``{P}`` in ``{O}``, Tait--Bryan
+extrinsic X-Y-Z (``R = Rz Ry Rx``). Derivatives are of these coordinates (not the angular
+velocity; :func:`dynamics.kinematics.angular_velocity` converts).
+
+CSV format (SPEC §2): header ``t,x,y,z,phi_x,phi_y,phi_z`` optionally followed by
+``dx,...,dphi_z`` and ``ddx,...,ddphi_z``. Without derivative columns, derivatives come from a
+cubic spline through the samples (not-a-knot ends).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from .errors import TrajectoryError
+
+__all__ = [
+    "Trajectory",
+    "POSE_COLUMNS",
+    "paper_trajectory",
+    "sinusoidal_trajectory",
+    "from_samples",
+    "read_trajectory_csv",
+    "write_trajectory_csv",
+]
+
+POSE_COLUMNS = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+_D1 = tuple("d" + c for c in POSE_COLUMNS)
+_D2 = tuple("dd" + c for c in POSE_COLUMNS)
+
+
+def _check_finite(name: str, arr: np.ndarray, columns: Sequence[str]) -> None:
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise TrajectoryError(f"{name} is NaN or inf", row=int(r) + 1, column=columns[c])
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Pose samples and their derivatives.
+
+    Attributes
+    ----------
+    t : (T,) [s], strictly increasing
+    q : (T, 6) [m, rad]
+    qd : (T, 6) [m/s, rad/s]
+    qdd : (T, 6) [m/s², rad/s²]
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+    def __post_init__(self):
+        t = np.asarray(self.t, dtype=float).reshape(-1)
+        T = t.shape[0]
+        if T < 1:
+            raise TrajectoryError("trajectory has no samples")
+        _check_finite("t", t[:, None], ["t"])
+        if T > 1 and not (np.diff(t) > 0).all():
+            k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+            raise TrajectoryError("t must be strictly increasing", row=k + 2, column="t")
+        arrs = {}
+        for name, cols in (("q", POSE_COLUMNS), ("qd", _D1), ("qdd", _D2)):
+            a = np.asarray(getattr(self, name), dtype=float)
+            if a.shape != (T, 6):
+                raise TrajectoryError(f"{name} must have shape ({T}, 6), got {a.shape}")
+            _check_finite(name, a, cols)
+            arrs[name] = a
+        object.__setattr__(self, "t", t)
+        for k, v in arrs.items():
+            object.__setattr__(self, k, v)
+
+    def __len__(self) -> int:
+        return self.t.shape[0]
+
+    def resample(self, n_samples: int) -> Trajectory:
+        """Resample on ``n_samples`` uniform times over the same span (quintic Hermite
+        through positions, rates and accelerations is overkill here: a cubic spline of each
+        of ``q``, ``qd`` and ``qdd`` is used)."""
+        tn = np.linspace(self.t[0], self.t[-1], n_samples)
+        return Trajectory(tn, *(CubicSpline(self.t, a, axis=0)(tn)
+                                for a in (self.q, self.qd, self.qdd)))
+
+
+def sinusoidal_trajectory(t, amplitude, omega, offset=None, phase=None) -> Trajectory:
+    r"""``q_i(t) = offset_i + amplitude_i \sin(omega_i t + phase_i)`` with exact derivatives.
+
+    Parameters
+    ----------
+    t : (T,) [s]
+    amplitude, omega, offset, phase : (6,) or scalar [m or rad, rad/s, m or rad, rad]
+    """
+    t = np.asarray(t, dtype=float)
+    A = np.broadcast_to(np.asarray(amplitude, dtype=float), (6,))
+    w = np.broadcast_to(np.asarray(omega, dtype=float), (6,))
+    c = np.zeros(6) if offset is None else np.broadcast_to(np.asarray(offset, float), (6,))
+    p = np.zeros(6) if phase is None else np.broadcast_to(np.asarray(phase, float), (6,))
+    arg = t[:, None] * w + p
+    return Trajectory(t, c + A * np.sin(arg), A * w * np.cos(arg), -A * w**2 * np.sin(arg))
+
+
+def paper_trajectory(dt: float = 0.1, n_samples: int = 628) -> Trajectory:
+    r"""The paper's Eq. (27), sampled at ``t_k = dt k``, ``k = 1..n_samples``.
+
+    .. math::
+        (x, y, z) = (0.010, 0.007, 0.003)\sin(0.1t) + (0, 0, 0.778)\ \mathrm{m},\quad
+        (\varphi_x, \varphi_y, \varphi_z) = (0.10, 0.07, 0.03)\sin(0.1t)\ \mathrm{rad}.
+    """
+    t = dt * np.arange(1, n_samples + 1)
+    return sinusoidal_trajectory(t, [0.010, 0.007, 0.003, 0.10, 0.07, 0.03], 0.1,
+                                 offset=[0, 0, 0.778, 0, 0, 0])
+
+
+def from_samples(t, q) -> Trajectory:
+    """Trajectory from pose samples only; derivatives from a not-a-knot cubic spline.
+
+    Needs at least 4 samples.
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if t.shape[0] < 4:
+        raise TrajectoryError(f"at least 4 samples are needed to derive rates, got {t.shape[0]}")
+    Trajectory(t, q, np.zeros_like(q), np.zeros_like(q))  # validates t and q, names the row
+    spl = CubicSpline(t, q, axis=0, bc_type="not-a-knot")
+    return Trajectory(t, q, spl(t, 1), spl(t, 2))
+
+
+def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
+    """Read a trajectory CSV (SPEC §2). Errors name the row (1-based data row) and column."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise TrajectoryError(f"cannot read {path}: {err.strerror}") from err
+    rows = list(csv.reader(io.StringIO(text)))
+    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    if not rows:
+        raise TrajectoryError(f"{path}: empty file")
+    header = [h.strip() for h in rows[0]]
+    base = ["t", *POSE_COLUMNS]
+    if header[:7] != base:
+        raise TrajectoryError(f"{path}: header must start with {','.join(base)}, got "
+                              f"{','.join(header)}", row=0)
+    extra = header[7:]
+    if extra not in ([], list(_D1), list(_D1) + list(_D2)):
+        raise TrajectoryError(f"{path}: after the pose columns expect none, "
+                              f"{','.join(_D1)} or both derivative groups; got {','.join(extra)}",
+                              row=0)
+    data = np.empty((len(rows) - 1, len(header)))
+    for r, row in enumerate(rows[1:], start=1):
+        if len(row) != len(header):
+            raise TrajectoryError(f"{path}: expected {len(header)} fields, got {len(row)}", row=r)
+        for c, cell in enumerate(row):
+            try:
+                data[r - 1, c] = float(cell)
+            except ValueError as err:
+                raise TrajectoryError(f"{path}: not a number: {cell!r}", row=r,
+                                      column=header[c]) from err
+    _check_finite(f"{path}: value", data, header)
+    t, q = data[:, 0], data[:, 1:7]
+    if not extra:
+        return from_samples(t, q)
+    qd = data[:, 7:13]
+    if len(extra) == 6:
+        qdd = CubicSpline(t, qd, axis=0)(t, 1) if t.shape[0] >= 4 else None
+        if qdd is None:
+            raise TrajectoryError(f"{path}: at least 4 samples needed to derive accelerations")
+    else:
+        qdd = data[:, 13:19]
+    return Trajectory(t, q, qd, qdd)
+
+
+def write_trajectory_csv(traj: Trajectory, path: str | os.PathLike, derivatives: bool = True):
+    """Write a trajectory CSV atomically (nothing is left behind on error)."""
+    header = ["t", *POSE_COLUMNS] + (list(_D1) + list(_D2) if derivatives else [])
+    cols = [traj.t[:, None], traj.q] + ([traj.qd, traj.qdd] if derivatives else [])
+    write_csv_atomic(path, header, np.hstack(cols))
+
+
+def write_csv_atomic(path: str | os.PathLike, header: Sequence[str], data: np.ndarray) -> None:
+    """Write a numeric CSV with ``repr``-exact floats, via a temporary file and rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(",".join(header) + "\n")
+            for row in data:
+                fh.write(",".join(repr(float(v)) if math.isfinite(v) else "nan" for v in row))
+                fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
