@@ -1,0 +1,312 @@
+r"""Exact allocation: every method of SPEC §4 solved to a certified optimum.
+
+``allocate(problem, method, ...)`` is the single entry point:
+
+=============== ======================================================= ==================
+method          objective                                               solved by
+=============== ======================================================= ==================
+``least_norm``  :math:`\min \|\tau_t\|_2` per sample (Moore--Penrose)   closed form (SVD);
+                                                                        QP with bounds
+``minmax``      :math:`\min H_t` per sample                             step LP (DAQP)
+``penalty``     horizon ``step``: :math:`\min V_t` given                step LP (DAQP,
+                :math:`\tau_{t-1}`; horizon ``trajectory``:             HiGHS, Clarabel);
+                :math:`\min \max_t V_t`, then :math:`\min\sum_t V_t`    banded IPM,
+                with :math:`V \le V^*(1 + 10^{-8})`                     Clarabel, HiGHS
+``constrained`` :math:`\min H` s.t. :math:`U_t \le K`, then             banded IPM,
+                :math:`\min \sum_t H_t` with :math:`H \le H^*(1+10^{-8})` Clarabel, HiGHS
+``family``      see :func:`allocator.formulations.family.solve_family`  cvxpy / OSQP
+=============== ======================================================= ==================
+
+Every result is verified from the returned forces (dynamics residual, bounds, mutation) and
+carries a :class:`~allocator.result.Certificate` (dual bound and relative gap). A gap above
+``gap_tol`` (default ``1e-7``) or a backend status short of optimal raises
+:class:`~allocator.errors.NotOptimalError`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from .errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
+from .metrics import mutation, peak_force
+from .problem import AllocationProblem
+from .result import Allocation, Certificate, Status
+from .step import StepAllocator
+
+__all__ = ["allocate", "METHODS", "TRAJECTORY_SOLVERS", "STAGE2_TOLERANCE"]
+
+_log = logging.getLogger(__name__)
+
+METHODS = ("least_norm", "minmax", "penalty", "constrained", "family")
+TRAJECTORY_SOLVERS = ("ipm", "clarabel", "highs", "linprog")
+STAGE2_TOLERANCE = 1e-8
+"""Stage 2 keeps the stage-1 objective within this relative tolerance."""
+
+
+def _check_w(w) -> float:
+    try:
+        w = float(w)
+    except (TypeError, ValueError) as err:
+        raise InvalidProblemError("w", f"must be a number, got {w!r}") from err
+    if not np.isfinite(w) or w < 0:
+        raise InvalidProblemError("w", f"must be finite and >= 0, got {w}")
+    return w
+
+
+def _check_K(K) -> float:
+    try:
+        K = float(K)
+    except (TypeError, ValueError) as err:
+        raise InvalidProblemError("max_mutation", f"must be a number, got {K!r}") from err
+    if not (K > 0) or np.isnan(K):
+        raise InvalidProblemError("max_mutation", f"K must be > 0, got {K}")
+    return K
+
+
+def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 0.0,
+             horizon: str = "step", max_mutation: float | None = None, solver: str | None = None,
+             optimizer: str = "exact", seed: int = 0, pso_options=None, gap_tol: float = 1e-7,
+             progress: bool | None = None, **family) -> Allocation:
+    """Allocate leg forces along a trajectory.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+    method : {"least_norm", "mp", "minmax", "penalty", "constrained", "family"}
+    w : float
+        Penalty coefficient (``penalty``, ``family``), ``>= 0``.
+    horizon : {"step", "trajectory"}
+        For ``penalty`` (and ``family``): greedy sample by sample, or whole trajectory.
+    max_mutation : float [N]
+        ``K`` for ``constrained`` (``> 0``).
+    solver : str, optional
+        Step horizon: ``"daqp"`` (default), ``"highs"``, ``"clarabel"``; trajectory horizon:
+        ``"ipm"`` (default; block-banded interior point), ``"clarabel"``, ``"highs"``,
+        ``"linprog"``; family: a cvxpy solver name or ``"osqp"``.
+    optimizer : {"exact", "pso"}
+        ``"pso"`` runs the paper's particle swarm (penalty, horizon step only).
+    seed, pso_options
+        For ``optimizer="pso"``.
+    gap_tol : float
+        Largest accepted relative optimality gap.
+    **family
+        ``aggregate``, ``force_norm``, ``mutation_norm`` for ``method="family"``.
+
+    Returns
+    -------
+    Allocation
+    """
+    if not isinstance(problem, AllocationProblem):
+        raise InvalidProblemError("problem", "expected an AllocationProblem")
+    method = {"mp": "least_norm", "moore_penrose": "least_norm"}.get(method, method)
+    if method not in METHODS:
+        raise InvalidProblemError("method", f"unknown {method!r}; one of {METHODS}")
+    if horizon not in ("step", "trajectory"):
+        raise InvalidProblemError("horizon", f"must be 'step' or 'trajectory', got {horizon!r}")
+    if optimizer not in ("exact", "pso"):
+        raise InvalidProblemError("optimizer", f"must be 'exact' or 'pso', got {optimizer!r}")
+    if family and method != "family":
+        raise InvalidProblemError(next(iter(family)), "only valid with method='family'")
+    w = _check_w(w)
+    if optimizer == "pso":
+        if method != "penalty" or horizon != "step":
+            raise InvalidProblemError("optimizer", "PSO is available for method='penalty' with "
+                                      "horizon='step' (as the paper runs it)")
+        from .pso import pso_penalty_step
+
+        return pso_penalty_step(problem, w, pso_options, seed=seed, progress=progress)
+    if method == "least_norm":
+        return _least_norm(problem, solver)
+    if method == "minmax":
+        return _step(problem, 0.0, solver, gap_tol, "minmax")
+    if method == "penalty":
+        if horizon == "step":
+            return _step(problem, w, solver, gap_tol, "penalty")
+        return _trajectory(problem, "penalty", w, solver, gap_tol)
+    if method == "constrained":
+        if max_mutation is None:
+            raise InvalidProblemError("max_mutation", "method='constrained' needs K > 0")
+        return _trajectory(problem, "constrained", _check_K(max_mutation), solver, gap_tol)
+    from .formulations.family import solve_family
+
+    return solve_family(problem, w=w, horizon=horizon, solver=solver, gap_tol=gap_tol, **family)
+
+
+# ------------------------------------------------------------------ verification
+def verify(problem: AllocationProblem, forces: np.ndarray, solver: str, tol: float = 1e-7):
+    """Recompute the residuals from ``forces`` and raise if any exceeds ``tol`` (relative)."""
+    if not np.isfinite(forces).all():
+        raise SolverError(solver, "returned non-finite forces")
+    r = problem.dynamics_residual(forces)
+    scale = max(float(np.abs(problem.b).max()), 1.0)
+    if r.max() > tol * scale:
+        t = int(np.argmax(r))
+        raise NotOptimalError(solver, f"dynamics residual {r.max():.3g} at sample {t} exceeds "
+                              f"{tol:g} relative")
+    fs = problem.force_scale
+    bv = problem.bound_violation(forces)
+    mv = problem.mutation_violation(forces)
+    if bv > tol * fs or mv > tol * fs:
+        raise NotOptimalError(solver, f"limits violated by {max(bv, mv):.3g} N (bounds {bv:.3g},"
+                              f" mutation {mv:.3g})")
+
+
+# ------------------------------------------------------------------ least norm
+def _least_norm(problem: AllocationProblem, solver) -> Allocation:
+    if problem.has_bounds or problem.max_mutation is not None:
+        from .formulations.family import solve_family
+
+        res = solve_family(problem, w=0.0, horizon="step", solver=solver or "osqp",
+                           aggregate="sum", force_norm="sq2", mutation_norm="sq2")
+        return Allocation(**{**res.__dict__, "method": "least_norm"})
+    t0 = time.perf_counter()
+    F = problem.least_norm
+    elapsed = time.perf_counter() - t0
+    verify(problem, F, "svd")
+    obj = float(np.sqrt((F**2).sum(axis=1)).max())
+    return Allocation(F, "least_norm", "svd", Status.OPTIMAL, 0.0, "step", obj,
+                      Certificate(obj, obj, 0.0, "closed form J^+ b"), elapsed, 0.0,
+                      {"note": "Moore-Penrose: the unique minimiser of |tau_t|_2"})
+
+
+# ------------------------------------------------------------------ step horizon
+def _step(problem: AllocationProblem, w: float, solver, gap_tol, method) -> Allocation:
+    solver = solver or "daqp"
+    T, _, n = problem.J.shape
+    t0 = time.perf_counter()
+    alloc = StepAllocator(n, w, max_mutation=None if problem.max_mutation is None
+                          else problem.max_mutation[0], force_scale=problem.force_scale,
+                          backend=solver, tol=gap_tol)
+    if problem.max_mutation is not None and not np.all(problem.max_mutation == problem.max_mutation[0]):
+        raise InvalidProblemError("max_mutation", "the step horizon takes one bound per leg "
+                                  "(constant over time)")
+    F = np.empty((T, n))
+    bounds = np.empty(T)
+    gaps = np.empty(T)
+    iters = 0
+    lo, up = problem.lower, problem.upper
+    for t in range(T):
+        try:
+            r = alloc.step(problem.J[t], problem.b[t], None if lo is None else lo[t],
+                           None if up is None else up[t])
+        except InfeasibleError as err:
+            raise _explain_infeasible(problem, t, err) from err
+        F[t] = r.forces
+        bounds[t] = r.bound
+        gaps[t] = r.gap
+        iters += r.iterations
+    elapsed = time.perf_counter() - t0
+    verify(problem, F, solver, gap_tol)
+    V_t = peak_force(F) + w * mutation(F)
+    cert = Certificate(float(V_t.max()), float(bounds.max()), float(gaps.max()),
+                       f"{solver} multipliers, per sample (gap = worst sample)")
+    return Allocation(F, method, solver, Status.OPTIMAL, w, "step", float(V_t.max()), cert,
+                      elapsed, 0.0, {"iterations": iters, "sample_gaps": gaps,
+                                     "sample_bounds": bounds})
+
+
+def _explain_infeasible(problem, t, err) -> InfeasibleError:
+    if problem.has_bounds:
+        from .formulations.feasibility import least_bound_violation
+
+        viol = least_bound_violation(problem)
+        bad = np.flatnonzero(viol > 1e-7 * problem.force_scale)
+        if bad.size:
+            t0 = int(bad[0])
+            return InfeasibleError(f"force bounds infeasible: first at sample {t0}, least "
+                                   f"violation {viol[t0]:.6g} N", sample=t0,
+                                   violation=float(viol[t0]))
+    return InfeasibleError(f"sample {t}: infeasible given the forces chosen at sample {t - 1} "
+                           f"and the mutation bound ({err})", sample=t)
+
+
+# ------------------------------------------------------------------ trajectory horizon
+def _solve_staged(slp, solver: str, tol: float):
+    """Solve a StagedLP; returns (y, dual bound [N], iterations, native status, time)."""
+    if solver == "ipm":
+        from .backends.banded_ipm import solve_staged
+
+        sol = solve_staged(slp, tol=min(tol, 1e-9))
+        if sol.status == "infeasible":
+            return None, None, sol.iterations, "infeasible", sol.solve_time
+        if sol.status != "optimal":
+            raise NotOptimalError("ipm", f"stopped with status {sol.status!r} after "
+                                  f"{sol.iterations} iterations (gap {sol.gap:.2e})", sol.status)
+        return sol.y, sol.dual_objective, sol.iterations, sol.status, sol.solve_time
+    from .backends import solve_lp
+
+    lp = slp.to_linear_program()
+    raw = solve_lp(lp, solver, tol=min(tol, 1e-9))
+    if raw.status == Status.INFEASIBLE:
+        return None, None, raw.iterations, "infeasible", raw.solve_time
+    if raw.status != Status.OPTIMAL:
+        raise NotOptimalError(solver, f"status {raw.native_status}", raw.native_status)
+    y, _ = slp.split_solution(raw.x)
+    dual = None if raw.dual_objective is None else raw.dual_objective * slp.objective_scale
+    return y, dual, raw.iterations, raw.native_status, raw.solve_time
+
+
+def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap_tol):
+    from .formulations.staged import (
+        build_constrained_trajectory,
+        build_penalty_trajectory,
+        staged_forces,
+    )
+
+    solver = solver or "ipm"
+    if solver not in TRAJECTORY_SOLVERS:
+        raise InvalidProblemError("solver", f"unknown trajectory solver {solver!r}; one of "
+                                  f"{TRAJECTORY_SOLVERS}")
+    build = build_penalty_trajectory if kind == "penalty" else build_constrained_trajectory
+    w = param if kind == "penalty" else 0.0
+
+    def value(F):
+        return float((peak_force(F) + w * mutation(F)).max())
+
+    t0 = time.perf_counter()
+    slp1 = build(problem, param, stage=1)
+    tb = time.perf_counter() - t0
+    y1, dual1, it1, st1, ts1 = _solve_staged(slp1, solver, gap_tol)
+    if y1 is None:
+        raise _trajectory_infeasible(problem, kind, param)
+    F1 = staged_forces(problem, slp1, y1)
+    V1 = value(F1)
+    cap = V1 * (1.0 + STAGE2_TOLERANCE)
+    t1 = time.perf_counter()
+    slp2 = build(problem, param, stage=2, cap=cap)
+    tb += time.perf_counter() - t1
+    y2, dual2, it2, st2, ts2 = _solve_staged(slp2, solver, gap_tol)
+    if y2 is None:
+        raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's forces "
+                              "satisfy it", st2)
+    F = staged_forces(problem, slp2, y2)
+    verify(problem, F, solver, gap_tol)
+    V = value(F)
+    if V > cap * (1 + gap_tol):
+        raise NotOptimalError(solver, f"stage 2 broke the stage-1 cap: {V:.10g} > {cap:.10g}")
+    gap1 = (V - dual1) / max(abs(V), 1.0)
+    sum_V = float((peak_force(F) + w * mutation(F)).sum())
+    gap2 = (sum_V - dual2) / max(abs(sum_V), 1.0) if dual2 is not None else np.nan
+    _log.info("%s trajectory (%s): V=%.6f bound=%.6f gap=%.2e; stage 2 sum=%.6f gap=%.2e",
+              kind, solver, V, dual1, gap1, sum_V, gap2)
+    if not gap1 <= gap_tol:
+        raise NotOptimalError(solver, f"relative gap {gap1:.2e} exceeds {gap_tol:g}")
+    cert = Certificate(V, float(dual1), max(float(gap1), 0.0), f"{solver} dual (stage 1)")
+    method = "penalty" if kind == "penalty" else "constrained"
+    info = {"stage1": {"V": V1, "bound": dual1, "iterations": it1, "status": st1,
+                       "solve_time": ts1},
+            "stage2": {"sum_V": sum_V, "bound": dual2, "gap": gap2, "iterations": it2,
+                       "status": st2, "solve_time": ts2},
+            "max_mutation": param if kind == "constrained" else None}
+    return Allocation(F, method, solver, Status.OPTIMAL, w, "trajectory", V, cert, ts1 + ts2,
+                      tb, info)
+
+
+def _trajectory_infeasible(problem, kind, param) -> InfeasibleError:
+    problem.check_bounds()  # raises with the first infeasible sample if the bounds alone fail
+    what = f"mutation bound K = {param:g} N" if kind == "constrained" else "mutation bound"
+    return InfeasibleError(f"infeasible: the force bounds hold at every sample alone but not "
+                           f"together with the {what}")

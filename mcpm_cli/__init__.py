@@ -1,0 +1,1 @@
+"""The ``mcpm`` command line: joins :mod:`dynamics` and :mod:`allocator`."""
