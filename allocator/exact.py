@@ -132,7 +132,7 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         return _trajectory(problem, "constrained", _check_K(max_mutation), solver, gap_tol)
     from .formulations.family import solve_family
 
-    return solve_family(problem, w=w, horizon=horizon, solver=solver, gap_tol=gap_tol, **family)
+    return solve_family(problem, w=w, solver=solver, gap_tol=gap_tol, **family)
 
 
 # ------------------------------------------------------------------ verification
@@ -159,7 +159,7 @@ def _least_norm(problem: AllocationProblem, solver) -> Allocation:
     if problem.has_bounds or problem.max_mutation is not None:
         from .formulations.family import solve_family
 
-        res = solve_family(problem, w=0.0, horizon="step", solver=solver or "osqp",
+        res = solve_family(problem, w=0.0, solver=solver or "osqp",
                            aggregate="sum", force_norm="sq2", mutation_norm="sq2")
         return Allocation(**{**res.__dict__, "method": "least_norm"})
     t0 = time.perf_counter()
