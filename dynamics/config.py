@@ -11,7 +11,7 @@ TOML schema (every key optional; defaults are the paper's values, SPEC §1)::
                platform_mass = 30.68, platform_inertia = [0.404, 0.404, 0.779]
     [leg]      l1 = 0.1495, l2 = 0.1221, cylinder_mass = 3.089,
                cylinder_inertia = [0.0413, 0.0414, 0.002], piston_mass = 1.825,
-               piston_inertia = [0.0147, 0.0150, 0.001], min_length = 0.40, max_length = 0.75
+               piston_inertia = [0.0147, 0.0150, 0.001], min_length = 0.30, max_length = 0.85
     [checks]   max_condition = 1e4, moment_scale = 0.5
 
 ``com`` of load and platform is in ``{P}`` relative to ``P``; inertias are 3 diagonal entries or

@@ -30,11 +30,12 @@ must exert on the platform. Units: ``J`` force rows [N/N], moment rows [m].
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from .kinematics import LegKinematics, leg_frames, leg_kinematics
+from .trajectory import Trajectory
 
 __all__ = ["InverseDynamics", "inverse_dynamics", "platform_bodies_wrench", "leg_joint_forces"]
 
@@ -48,7 +49,8 @@ class InverseDynamics:
     t : (T,) [s]
     J : (T, 6, n) [1 for force rows, m for moment rows]
     b : (T, 6) [N, N·m]
-    kinematics : LegKinematics
+    kinematics : LegKinematics or None
+        Per-sample kinematic state (``None`` when not kept, see :func:`inverse_dynamics`).
     labels : list[str]
         Leg names in force order (``f11_1``, ...).
     """
@@ -104,13 +106,15 @@ def leg_joint_forces(model, kin: LegKinematics) -> np.ndarray:
     g = model.gravity
     s, L = kin.s, kin.L[..., None]
     RA = leg_frames(s)
-    RAt = np.swapaxes(RA, -1, -2)
     wl, al = kin.w_leg, kin.alpha_leg
 
+    # leg-frame components of the angular velocity and acceleration (no (T, n, 3, 3) inertias)
+    wA = np.einsum("tnji,tnj->tni", RA, wl)
+    aA = np.einsum("tnji,tnj->tni", RA, al)
+
     def moment(I_A):
-        Iw = RA @ I_A @ RAt
-        Iw_w = np.einsum("tnij,tnj->tni", Iw, wl)
-        return -(np.einsum("tnij,tnj->tni", Iw, al) + np.cross(wl, Iw_w))
+        mom_A = -(aA @ I_A.T + np.cross(wA, wA @ I_A.T))
+        return np.einsum("tnij,tnj->tni", RA, mom_A)
 
     def perp(f):
         return f - np.einsum("tni,tni->tn", f, s)[..., None] * s
@@ -127,7 +131,17 @@ def leg_joint_forces(model, kin: LegKinematics) -> np.ndarray:
     return e
 
 
-def inverse_dynamics(model, traj, check: bool = True) -> InverseDynamics:
+def _chunk_b(model, traj, sl: slice, check: bool):
+    sub = Trajectory(traj.t[sl], traj.q[sl], traj.qd[sl], traj.qdd[sl])
+    kin = leg_kinematics(model, sub, check=check, sample_offset=sl.start)
+    Q = platform_bodies_wrench(model, kin)
+    e = leg_joint_forces(model, kin)
+    Q = Q + np.concatenate([e.sum(axis=1), np.cross(kin.r, e).sum(axis=1)], axis=-1)
+    return kin, -Q
+
+
+def inverse_dynamics(model, traj, check: bool = True, chunk: int = 4096,
+                     keep_kinematics: bool | None = None) -> InverseDynamics:
     """``J`` and ``b`` of the trajectory (see module docstring).
 
     Parameters
@@ -136,10 +150,29 @@ def inverse_dynamics(model, traj, check: bool = True) -> InverseDynamics:
     traj : dynamics.trajectory.Trajectory
     check : bool
         Check leg strokes and the conditioning of ``J_t`` (see
-        :func:`dynamics.kinematics.leg_kinematics`).
+        :func:`dynamics.kinematics.leg_kinematics`); errors name the sample and the leg.
+    chunk : int
+        Samples processed at a time (bounds the temporaries; results do not depend on it).
+    keep_kinematics : bool, optional
+        Keep the per-leg kinematic state in the result (default: when ``T * n <= 2e6``).
     """
-    kin = leg_kinematics(model, traj, check=check)
-    Q = platform_bodies_wrench(model, kin)
-    e = leg_joint_forces(model, kin)
-    Q = Q + np.concatenate([e.sum(axis=1), np.cross(kin.r, e).sum(axis=1)], axis=-1)
-    return InverseDynamics(traj.t, kin.J, -Q, kin, model.leg_labels)
+    T, n = len(traj), model.n_legs
+    keep = T * n <= 2_000_000 if keep_kinematics is None else keep_kinematics
+    if T <= chunk:
+        kin, b = _chunk_b(model, traj, slice(0, T), check)
+        return InverseDynamics(traj.t, kin.J, b, kin if keep else None, model.leg_labels)
+    J = np.empty((T, 6, n))
+    b = np.empty((T, 6))
+    kins = []
+    for start in range(0, T, chunk):
+        sl = slice(start, min(start + chunk, T))
+        kin, b[sl] = _chunk_b(model, traj, sl, check)
+        J[sl] = kin.J
+        if keep:
+            kins.append(kin)
+    kin = None
+    if keep:
+        kin = LegKinematics(*(np.concatenate([getattr(k, f.name) for k in kins])
+                              if f.name != "base" else kins[0].base
+                              for f in fields(LegKinematics)))
+    return InverseDynamics(traj.t, J, b, kin, model.leg_labels)

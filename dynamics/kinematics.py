@@ -154,7 +154,7 @@ class LegKinematics:
         return np.transpose(self.J, (0, 2, 1))
 
 
-def leg_kinematics(model, traj, check: bool = True) -> LegKinematics:
+def leg_kinematics(model, traj, check: bool = True, sample_offset: int = 0) -> LegKinematics:
     """Inverse kinematics for every sample of ``traj`` (see :class:`LegKinematics`).
 
     Parameters
@@ -165,6 +165,8 @@ def leg_kinematics(model, traj, check: bool = True) -> LegKinematics:
         Raise :class:`PoseError` on a degenerate leg or one outside the stroke
         ``[model.module.leg.min_length, max_length]``, and :class:`SingularityError` when the
         condition number of ``J_t`` exceeds ``model.max_condition``.
+    sample_offset : int
+        Added to sample indices in error messages (when ``traj`` is a chunk of a longer one).
     """
     q, qd, qdd = traj.q, traj.qd, traj.qdd
     R = rotation_matrix(q[:, 3:])
@@ -176,7 +178,7 @@ def leg_kinematics(model, traj, check: bool = True) -> LegKinematics:
     L = np.linalg.norm(d, axis=-1)
     leg = model.module.leg
     if check:
-        _check_lengths(L, leg.min_length, leg.max_length, model)
+        _check_lengths(L, leg.min_length, leg.max_length, model, sample_offset)
     Lsafe = np.where(L > 0, L, 1.0)
     s = d / Lsafe[..., None]
     w = omega[:, None, :]
@@ -190,7 +192,7 @@ def leg_kinematics(model, traj, check: bool = True) -> LegKinematics:
     alpha_leg = np.cross(s, sdd)
     J = np.concatenate([s, np.cross(r, s)], axis=-1).transpose(0, 2, 1)
     if check:
-        _check_conditioning(J, model)
+        _check_conditioning(J, model, sample_offset)
     return LegKinematics(R, p, v, a, omega, alpha, r, base, L, Ld, Ldd, s, sd, sdd,
                          w_leg, alpha_leg, vb, ab, J)
 
@@ -199,17 +201,18 @@ def _leg_name(model, k: int) -> str:
     return model.leg_labels[k][1:] if k < model.n_legs else str(k)
 
 
-def _check_lengths(L: np.ndarray, lo: float, hi: float, model) -> None:
+def _check_lengths(L: np.ndarray, lo: float, hi: float, model, offset: int = 0) -> None:
     bad = (L < lo) | (L > hi) | ~np.isfinite(L)
     if bad.any():
         t, k = (int(i) for i in np.argwhere(bad)[0])
         kind = "degenerate (zero length)" if L[t, k] <= 1e-12 else (
             f"length {L[t, k]:.6g} m outside the stroke [{lo:g}, {hi:g}] m")
+        t += offset
         raise PoseError(f"sample {t}: leg {_leg_name(model, k)} (index {k}) {kind}",
                         sample=t, leg=k)
 
 
-def _check_conditioning(J: np.ndarray, model) -> None:
+def _check_conditioning(J: np.ndarray, model, offset: int = 0) -> None:
     Js = J.copy()
     Js[:, 3:, :] /= model.moment_scale
     sv = np.linalg.svd(Js, compute_uv=False)
@@ -218,10 +221,10 @@ def _check_conditioning(J: np.ndarray, model) -> None:
     bad = np.flatnonzero(cond > model.max_condition)
     if bad.size:
         t = int(bad[0])
-        # the leg whose removal most improves conditioning is the one to blame
+        # the leg contributing most to the weakest wrench direction is the one to blame
         _, _, Vt = np.linalg.svd(Js[t])
         k = int(np.argmax(np.abs(Vt[5])))
         raise SingularityError(
-            f"sample {t}: J_t is singular or badly conditioned (condition number "
+            f"sample {t + offset}: J_t is singular or badly conditioned (condition number "
             f"{cond[t]:.3g} > {model.max_condition:g}); leg {_leg_name(model, k)} (index {k}) "
-            f"contributes most to the weakest direction", sample=t, leg=k)
+            f"contributes most to the weakest direction", sample=t + offset, leg=k)

@@ -142,7 +142,9 @@ class LegUnit:
         Mass and centroidal inertia in the leg frame ``{A}`` (``com`` unused).
     min_length, max_length : float [m]
         Admissible stroke (joint-to-joint distance). Not in the paper; our default
-        [0.40, 0.75] m brackets the home length 0.5727 m.
+        [0.30, 0.85] m brackets the home length 0.5727 m and every leg of every layout up to
+        6 x 6 on the paper's trajectory (its 0.1 rad tilt about the centre takes the corner
+        legs of 6 x 6 to 0.338--0.817 m; 2 x 2 stays within 0.512--0.638 m).
     """
 
     l1: float = 0.1495
@@ -151,8 +153,8 @@ class LegUnit:
         "cylinder", 3.089, inertia=np.diag([0.0413, 0.0414, 0.002])))
     piston: RigidBody = field(default_factory=lambda: RigidBody(
         "piston", 1.825, inertia=np.diag([0.0147, 0.0150, 0.001])))
-    min_length: float = 0.40
-    max_length: float = 0.75
+    min_length: float = 0.30
+    max_length: float = 0.85
 
     def __post_init__(self):
         object.__setattr__(self, "l1", _positive("leg.l1", self.l1))
