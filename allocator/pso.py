@@ -13,30 +13,44 @@ This module follows the flow of the paper's Figure 3 -- initialise the swarm, ev
 update personal and global bests, update velocities and positions, stop at the iteration
 limit or on stall -- with every parameter in :class:`PSOOptions`.
 
-Design choices (measured with ``benchmarks/bench_pso.py``; numbers in
-``benchmarks/results/pso_comparison.md``)
+Design choices (measured with ``benchmarks/bench_pso.py`` on the paper's 1x2 and 2x2 cases;
+tables in ``benchmarks/results/pso_comparison.md``)
 -----------------------------------------------------------------------------------------
 *Search box.* Positions start uniformly in a box ``centre ± half_width`` per coordinate.
-The centre is, by default, the previous sample's choice projected onto the current
-null-space basis, ``X_c = C1_t^T (tau_(t-1) - C2_t)`` (``box_center="previous"``; the first
-sample uses the least-norm point ``X = 0``), and that centre is also planted as one
-particle (``include_center``), so a sample never does worse than "keep the previous forces
-as far as the dynamics allow". The half-width is ``box_scale`` times the peak least-norm
-force of the sample, ``max_k |C2_tk|``. Positions are not confined to the box
-(``confine=False``): the box only seeds the swarm, and the velocity clamp is taken relative
-to it. A provable box exists -- every minimiser satisfies ``||X||_2 <= ||tau*||_2 <=
-sqrt(n) max_k |C2_tk|`` since ``C1 X`` is orthogonal to ``C2`` -- but it is ``sqrt(n)``
-times too wide to search well.
+The centre is the previous sample's choice projected onto the current null-space basis,
+``X_c = C1_t^T (tau_(t-1) - C2_t)`` (``box_center="previous"``; the first sample uses the
+least-norm point ``X = 0``), and that centre is also planted as one particle
+(``include_center``), so a sample never does worse than "keep the previous forces as far as
+the dynamics allow". The half-width is ``box_scale = 0.1`` times a force radius: the peak
+least-norm force ``max_k |C2_tk|``, capped when ``w > 0`` by the bound
+``(V(X_c) - ||C2||_2/sqrt(n)) / w`` on the optimal mutation (without that cap the swarm,
+spread over hundreds of newtons while the optimum lies within a few newtons of ``X_c``,
+stalled at the planted centre: gaps up to 29 % at ``w = 500``). Positions are not confined
+to the box (``confine=False``). Measured, first 60 samples, mean relative gap to the exact
+step optimum: least-norm centre without the planted particle 2.5e-3 / 1.3e-2 (1x2, w = 0 /
+500) and 2.0e-2 / 7.5e-2 (2x2), against 2.6e-4 / 1.1e-2 and 8.4e-3 / 2.4e-2 for the default;
+box_scale 0.5 or 2 and confinement were no better; a constant inertia 0.7298 with
+c = 1.4962 (Clerc) was within noise of the linear 0.9 -> 0.4 schedule; doubling the swarm and
+iterations (80 x 800) gained little (2x2, w = 500: 1.7e-2) for ~3x the time.
 
-*Library.* pyswarms (1.3.0, ``GlobalBestPSO``) and pymoo (0.6.2, ``PSO``) were measured on
-the same per-sample problems (see the benchmark table). pyswarms has no seed argument (it
-draws from NumPy's global state), no warm start other than a full initial swarm, no stall
-test on the objective value and a per-call logging/reporting overhead; pymoo's PSO is
-adaptive (its own inertia/acceleration schedule) and pays a large per-call overhead of its
-framework for a 6-18 dimensional problem solved 628 times. The in-house minimiser below is
-about 30 lines of vectorised NumPy, is seeded through a ``numpy.random.Generator`` and
-reached equal or smaller gaps to the exact step optimum in less time; it is the one used.
-See ``benchmarks/results/pso_comparison.md`` for the numbers behind this decision.
+*Quality and time* of the default over the whole trajectory (628 samples; shared 2-core
+machine): 1x2: 11-20 ms per sample, mean / max per-sample gap 2.1e-4 / 1.2e-3 (w = 0),
+1.5e-3 / 8.0e-3 (w = 50), 6.6e-3 / 2.3e-2 (w = 500); trajectory V 1547.7 vs 1547.3 N
+(w = 0), 4376.6 vs 4312.5 N (w = 500, +1.5 %). 2x2: 15-29 ms per sample, gaps 1.0e-2 /
+2.2e-2, 3.8e-3 / 1.4e-2, 1.8e-2 / 4.8e-2; V 801.5 vs 787.0 N (w = 0), 2094.8 vs 2018.4 N
+(w = 500, +3.8 %). The exact step LP (scipy HiGHS, one LP per sample) takes 1.5-4.6 ms per
+sample and is exact.
+
+*Library.* pyswarms 1.3.0 (``GlobalBestPSO``, same box, planted centre, inertia schedule,
+clamp and stall rule) and pymoo 0.6.2 (adaptive ``PSO``, same initial swarm) were measured
+on the same per-sample problems. pyswarms reached the same gaps (1x2: 4.0e-4 / 1.0e-2 at
+w = 0 / 500; 2x2: 9.3e-3 / 2.4e-2) at about twice the time per sample (26-42 ms vs
+14-20 ms) and has no seed argument (it draws from NumPy's global state), no stall test on
+the value and per-call logging overhead. pymoo spent 1.0-1.2 s per sample (framework
+overhead on a 6-18 variable problem solved 628 times: ~10 minutes per trajectory, days for a
+``w`` scan) for no better gaps (6.8e-4 / 1.1e-2 at w = 0), and it confines particles to the
+box. Decision: the in-house minimiser below (vectorised NumPy, seeded by a
+``numpy.random.Generator``, no extra dependency); pyswarms and pymoo stay benchmark-only.
 
 Nothing here is exact: results carry :attr:`~allocator.result.Status.HEURISTIC`. The exact
 per-sample optimum is a small linear program (``allocator.allocate(..., method="penalty",
@@ -92,7 +106,7 @@ class PSOOptions:
         always uses 0.
     box_scale : float
         Box half-width per coordinate, in units of the sample's peak least-norm force
-        ``max_k |C2_tk|`` (default 0.5).
+        ``max_k |C2_tk|`` (default 0.1).
     include_center : bool
         Plant the box centre as one of the initial particles (default True).
     confine : bool
@@ -113,7 +127,7 @@ class PSOOptions:
     stall_iterations: int = 60
     stall_tol: float = 1e-9
     box_center: str = "previous"
-    box_scale: float = 0.5
+    box_scale: float = 0.1
     include_center: bool = True
     confine: bool = False
     constraint_penalty: float = 100.0
@@ -231,8 +245,11 @@ def pso_minimize(
     P, d = x.shape
     while it < options.max_iterations:
         r = rng.random((2, P, d))
-        v = (options.inertia(it) * v + options.c1 * r[0] * (pbest - x)
-             + options.c2 * r[1] * (pbest[g] - x))
+        v = (
+            options.inertia(it) * v
+            + options.c1 * r[0] * (pbest - x)
+            + options.c2 * r[1] * (pbest[g] - x)
+        )
         np.clip(v, -vmax, vmax, out=v)
         x = x + v
         if options.confine:
@@ -248,8 +265,9 @@ def pso_minimize(
         if _stalled(history, options):
             stalled = True
             break
-    return PSOResult(pbest[g].copy(), float(pval[g]), it, P * (it + 1), stalled,
-                     np.asarray(history))
+    return PSOResult(
+        pbest[g].copy(), float(pval[g]), it, P * (it + 1), stalled, np.asarray(history)
+    )
 
 
 def step_objective(
@@ -309,14 +327,25 @@ def _constraint_penalty(problem: AllocationProblem, t: int, prev, w: float, opti
     return pen
 
 
-def _sample_box(C2, C1, prev, options):
-    """Centre and half-width of the initial box at one sample (see module docstring)."""
-    d = C1.shape[1]
+def _sample_box(C2, C1, prev, w, options):
+    """Centre and half-width of the initial box at one sample (see module docstring).
+
+    The half-width is ``box_scale`` times a force radius ``r``: the peak least-norm force,
+    and, when a mutation penalty applies, at most the bound ``U_ub = (V(centre) - H_lb) / w``
+    on the optimal mutation (``H_lb = ||C2||_2 / sqrt(n)`` bounds ``H`` from below because
+    ``C1 X`` is orthogonal to ``C2``; any minimiser has ``V <= V(centre)``).
+    """
+    n, d = C1.shape
     center = np.zeros(d)
     if prev is not None and options.box_center == "previous":
         center = C1.T @ (prev - C2)
-    half = options.box_scale * max(float(np.max(np.abs(C2))), 1.0)
-    return center, np.full(d, half)
+    radius = max(float(np.max(np.abs(C2))), 1.0)
+    if prev is not None and w > 0:
+        tau_c = C2 + C1 @ center
+        v_c = np.max(np.abs(tau_c)) + w * np.max(np.abs(tau_c - prev))
+        h_lb = float(np.linalg.norm(C2)) / np.sqrt(n)
+        radius = min(radius, max((v_c - h_lb) / w, 1e-9 * radius))
+    return center, np.full(d, options.box_scale * radius)
 
 
 def _want_progress(progress: bool | None) -> bool:
@@ -365,8 +394,7 @@ def pso_penalty_step(
         raise InvalidProblemError("w", f"must be finite and >= 0, got {w}")
     options = options or PSOOptions()
     rng = np.random.default_rng(seed)
-    C2, C1 = problem.least_norm, problem.null_basis
-    T, n = C2.shape
+    T, n = problem.least_norm.shape
     forces = np.empty((T, n))
     iters, stalled, gbest = np.zeros(T, int), np.zeros(T, bool), np.empty(T)
     evaluations, prev = 0, None
@@ -378,15 +406,32 @@ def pso_penalty_step(
         prev = forces[t]
     elapsed = time.perf_counter() - start
     alloc = Allocation(
-        forces, method="penalty", solver="pso", status=Status.HEURISTIC, w=w, horizon="step",
+        forces,
+        method="penalty",
+        solver="pso",
+        status=Status.HEURISTIC,
+        w=w,
+        horizon="step",
         solve_time=elapsed,
-        info={"iterations": iters, "stalled": stalled, "evaluations": int(evaluations),
-              "seed": seed, "gbest": gbest, "options": asdict(options)},
+        info={
+            "iterations": iters,
+            "stalled": stalled,
+            "evaluations": int(evaluations),
+            "seed": seed,
+            "gbest": gbest,
+            "options": asdict(options),
+        },
     )
     viol = max(problem.bound_violation(forces), problem.mutation_violation(forces))
     alloc.info["constraint_violation"] = viol
-    log.info("pso penalty w=%g: %d samples, %d evaluations, %.3f s, V=%.6g N",
-             w, T, evaluations, elapsed, alloc.V)
+    log.info(
+        "pso penalty w=%g: %d samples, %d evaluations, %.3f s, V=%.6g N",
+        w,
+        T,
+        evaluations,
+        elapsed,
+        alloc.V,
+    )
     return _with_objective(alloc)
 
 
@@ -397,7 +442,7 @@ def _solve_sample(problem, t, prev, w, options, rng):
         res = PSOResult(np.zeros(0), float("nan"), 0, 0, False, np.zeros(0))
         return C2.copy(), res
     f = step_objective(C2, C1, prev, w, _constraint_penalty(problem, t, prev, w, options))
-    center, half = _sample_box(C2, C1, prev, options)
+    center, half = _sample_box(C2, C1, prev, w, options)
     init = center[None, :] if options.include_center else None
     res = pso_minimize(f, center - half, center + half, options, rng, init=init)
     return C2 + C1 @ res.x, res
