@@ -1,0 +1,633 @@
+r"""Primal-dual interior-point method for block-banded ("staged") LPs.
+
+Solves the :class:`~allocator.formulations.staged.StagedLP`
+
+.. math::
+    \min_{z}\; c^\top z \quad\text{s.t.}\quad A z + w = e,\; w \ge 0,
+    \qquad z = (y_0, \dots, y_{T-1}, s),
+
+whose rows of sample ``t`` read :math:`G_t y_t + F_t y_{t-1} + g_t s`. Its dual is
+:math:`\max_\lambda -e^\top\lambda` s.t. :math:`A^\top\lambda + c = 0,\ \lambda \ge 0`.
+
+Each Mehrotra predictor-corrector iteration solves the normal equations
+:math:`A^\top D A\, \Delta z = r` with :math:`D = \Lambda W^{-1}`. Without the column of
+``s`` the matrix is block-tridiagonal (blocks ``p x p``); it is assembled vectorised into
+LAPACK lower banded storage (bandwidth ``2p - 1``) and factored with ``dpbtrf``. The column of
+``s`` (an arrow) is eliminated by a Schur complement: one extra right-hand side per
+factorisation. Cost per iteration is :math:`O(T (r p^2 + p^3))`.
+
+The reported ``dual_objective`` is the dual objective of a multiplier made exactly dual
+feasible (to rounding) by a final weighted projection, so it is a valid lower bound.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from ..formulations.staged import StagedLP
+
+__all__ = ["StagedSolution", "solve_staged"]
+
+log = logging.getLogger(__name__)
+
+_CHUNK = 2048  # samples per block of the vectorised products (bounds temporaries)
+
+
+@dataclass(frozen=True)
+class StagedSolution:
+    """Result of :func:`solve_staged`.
+
+    Attributes
+    ----------
+    y : (T, p)
+        Per-sample variables (scaled units of the :class:`StagedLP`).
+    s : float
+        Global scalar (0 if the LP has none).
+    objective : float [N]
+        Primal objective times ``objective_scale``.
+    dual_objective : float [N]
+        Lower bound on the optimum from a dual-feasible multiplier (see ``certified``).
+    iterations : int
+    status : str
+        ``"optimal"``, ``"max_iter"``, ``"numerical_error"``, ``"infeasible"`` or
+        ``"unbounded"``.
+    solve_time : float [s]
+    primal_residual, dual_residual, gap : float
+        Final relative primal/dual residuals and relative gap.
+    certified : bool
+        Whether ``dual_objective`` comes from a multiplier projected to exact dual feasibility
+        (to rounding; a valid lower bound). If the projection fails it is the raw LP dual
+        objective of the iterate, which is only approximately a bound.
+    """
+
+    y: np.ndarray
+    s: float
+    objective: float
+    dual_objective: float
+    iterations: int
+    status: str
+    solve_time: float
+    primal_residual: float = np.nan
+    dual_residual: float = np.nan
+    gap: float = np.nan
+    certified: bool = False
+
+    @property
+    def relative_gap(self) -> float:
+        """``(objective - dual_objective) / max(|objective|, |dual_objective|)``."""
+        den = max(abs(self.objective), abs(self.dual_objective), 1e-300)
+        return (self.objective - self.dual_objective) / den
+
+
+# ------------------------------------------------------------------------------ operator
+class _DenseOperator:
+    """Products with ``A``, ``A^T`` and ``A^T D A`` of a :class:`StagedLP` (dense blocks)."""
+
+    def __init__(self, slp: StagedLP):
+        self.T, self.r, self.p = slp.G.shape
+        self.has_s = slp.has_global
+        self.G = np.ascontiguousarray(slp.G)
+        self.GT = np.ascontiguousarray(slp.G.transpose(0, 2, 1))
+        # rows that ever couple to the previous sample / to s
+        self.fr = np.flatnonzero(np.any(slp.F != 0, axis=(0, 2)))
+        self.F = np.ascontiguousarray(slp.F[:, self.fr, :])
+        self.GFT = np.ascontiguousarray(self.GT[:, :, self.fr])
+        self.FT = np.ascontiguousarray(self.F.transpose(0, 2, 1))
+        self.gr = np.flatnonzero(np.any(slp.g != 0, axis=0)) if self.has_s else np.zeros(0, int)
+        self.g = np.ascontiguousarray(slp.g[:, self.gr])
+
+    def _chunks(self):
+        for a in range(0, self.T, _CHUNK):
+            yield slice(a, min(a + _CHUNK, self.T))
+
+    def apply(self, y: np.ndarray, s: float) -> np.ndarray:
+        """``A z`` as ``(T, r)``."""
+        out = np.matmul(self.G, y[:, :, None])[:, :, 0]
+        if self.fr.size and self.T > 1:
+            out[1:, self.fr] += np.matmul(self.F[1:], y[:-1, :, None])[:, :, 0]
+        if self.has_s and self.gr.size:
+            out[:, self.gr] += self.g * s
+        return out
+
+    def apply_t(self, lam: np.ndarray) -> tuple[np.ndarray, float]:
+        """``A^T lambda`` as ``((T, p), scalar)``."""
+        out = np.matmul(self.GT, lam[:, :, None])[:, :, 0]
+        if self.fr.size and self.T > 1:
+            out[:-1] += np.matmul(self.FT[1:], lam[1:, self.fr, None])[:, :, 0]
+        s = float(np.sum(self.g * lam[:, self.gr])) if self.has_s else 0.0
+        return out, s
+
+    def normal(self, D: np.ndarray):
+        """Blocks of ``A^T D A``: diagonal ``(T, p, p)``, sub-diagonal ``(T, p, p)`` (block
+        ``(t, t-1)`` at index ``t``), arrow column ``(T, p)`` and corner scalar."""
+        T, p = self.T, self.p
+        Md = np.empty((T, p, p))
+        Mo = np.zeros((T, p, p))
+        for sl in self._chunks():
+            Md[sl] = np.matmul(self.GT[sl] * D[sl, None, :], self.G[sl])
+        if self.fr.size and T > 1:
+            Dr = D[:, self.fr]
+            for sl in self._chunks():
+                FTD = self.FT[sl] * Dr[sl, None, :]
+                lo = max(sl.start, 1)
+                FF = np.matmul(FTD, self.F[sl])
+                Mo[lo : sl.stop] = np.matmul(
+                    self.GFT[lo : sl.stop] * Dr[lo : sl.stop, None, :], self.F[lo : sl.stop]
+                )
+                # F_t^T D_t F_t belongs to the block of y_(t-1)
+                idx = np.arange(sl.start, sl.stop)
+                keep = idx >= 1
+                Md[idx[keep] - 1] += FF[keep]
+        k = np.zeros((T, p))
+        kappa = 0.0
+        if self.has_s and self.gr.size:
+            Dg = D[:, self.gr] * self.g
+            k = np.matmul(self.GT[:, :, self.gr], Dg[:, :, None])[:, :, 0]
+            if self.fr.size and T > 1:
+                # rows in both fr and gr couple y_(t-1) with s
+                common, ia, ib = np.intersect1d(self.fr, self.gr, return_indices=True)
+                if common.size:
+                    k[:-1] += np.matmul(self.FT[1:][:, :, ia], Dg[1:, ib, None])[:, :, 0]
+            kappa = float(np.sum(Dg * self.g))
+        return Md, Mo, k, kappa
+
+
+class _LegOperator:
+    r"""Products with ``A``, ``A^T``, ``A^T D A`` using a :class:`LegStructure`.
+
+    Every ``x`` part of a row is ``a_ti`` (or ``b_ti``) times a row of :math:`C_{1,t}`
+    (:math:`C_{1,t-1}`), so :math:`A^\top D A` restricted to ``x`` needs only the products
+    :math:`C_{1,t}^\top \operatorname{diag}(d) C_{1,t'}` with per-leg weights ``d``; the other
+    columns ``q`` (``h``, ``u``) are kept dense (``nq = p - m`` of them).
+    """
+
+    def __init__(self, slp: StagedLP):
+        legs = slp.legs
+        self.T, self.r, self.p = slp.G.shape
+        self.m = slp.n_null
+        self.has_s = slp.has_global
+        T, n, m = legs.basis.shape
+        self.C1 = np.ascontiguousarray(legs.basis)
+        self.C1T = np.ascontiguousarray(legs.basis.transpose(0, 2, 1))
+        leg = np.asarray(legs.leg)
+        self.leg = np.where(leg >= 0, leg, 0)
+        self.sel = np.zeros((self.r, n))
+        self.sel[np.flatnonzero(leg >= 0), leg[leg >= 0]] = 1.0
+        self.a = np.where(leg >= 0, legs.a, 0.0)
+        self.b = np.where(leg >= 0, legs.b, 0.0)
+        self.Gq = np.ascontiguousarray(slp.G[:, :, m:])
+        nq = self.Gq.shape[2]
+        self.GqGq = np.ascontiguousarray(
+            (self.Gq[:, :, :, None] * self.Gq[:, :, None, :]).reshape(T, self.r, nq * nq)
+        )
+        Fq = slp.F[:, :, m:]
+        self.has_fq = bool(np.any(Fq))
+        self.Fq = np.ascontiguousarray(Fq) if self.has_fq else None
+        self.g = np.ascontiguousarray(slp.g) if self.has_s else None
+
+    def apply(self, y: np.ndarray, s: float) -> np.ndarray:
+        m = self.m
+        xi = _bmv(self.C1, y[:, :m])[:, self.leg]
+        out = self.a * xi
+        out[1:] += self.b[1:] * xi[:-1]
+        out += _bmv(self.Gq, y[:, m:])
+        if self.has_fq:
+            out[1:] += _bmv(self.Fq[1:], y[:-1, m:])
+        if self.has_s:
+            out += self.g * s
+        return out
+
+    def apply_t(self, lam: np.ndarray) -> tuple[np.ndarray, float]:
+        v = (self.a * lam) @ self.sel
+        v[:-1] += (self.b[1:] * lam[1:]) @ self.sel
+        out = np.empty((self.T, self.p))
+        out[:, : self.m] = _bvm(v, self.C1)
+        out[:, self.m :] = _bvm(lam, self.Gq)
+        if self.has_fq:
+            out[:-1, self.m :] += _bvm(lam[1:], self.Fq[1:])
+        s = float(np.sum(self.g * lam)) if self.has_s else 0.0
+        return out, s
+
+    def normal(self, D: np.ndarray):
+        T, p, m = self.T, self.p, self.m
+        sel, a, b, Gq = self.sel, self.a, self.b, self.Gq
+        aD, bD = a * D, b * D
+        dd = (a * aD) @ sel
+        dd[:-1] += (b * bD)[1:] @ sel
+        dgf = (a * bD) @ sel
+        Md = np.empty((T, p, p))
+        Mo = np.zeros((T, p, p))
+        Md[:, :m, :m] = np.matmul(self.C1T * dd[:, None, :], self.C1)
+        Mo[1:, :m, :m] = np.matmul(self.C1T[1:] * dgf[1:, None, :], self.C1[:-1])
+        # x_t with q_t:  C1_t^T [Sel^T (a D Gq)_t + Sel^T (b D Fq)_(t+1)]
+        nq = p - m
+        DGq = D[:, :, None] * Gq
+        # P[t] = (a D Gq)_t^T Sel: (T, nq, n)
+        P = _legsum(aD[:, :, None] * Gq, sel)
+        Mqq = np.matmul(D[:, None, :], self.GqGq)[:, 0].reshape(T, nq, nq)
+        if self.has_fq:
+            Fq = self.Fq
+            DFq = D[:, :, None] * Fq
+            P[:-1] += _legsum(bD[1:, :, None] * Fq[1:], sel)
+            Mqq[:-1] += np.matmul(DFq[1:].transpose(0, 2, 1), Fq[1:])
+            # off-diagonal x_t with q_(t-1) and q_t with q_(t-1)
+            Pf = _legsum(aD[1:, :, None] * Fq[1:], sel)
+            Mo[1:, :m, m:] = np.matmul(self.C1T[1:], Pf.transpose(0, 2, 1))
+            Mo[1:, m:, m:] = np.matmul(DGq[1:].transpose(0, 2, 1), Fq[1:])
+        Mqx = np.matmul(P, self.C1)
+        Md[:, m:, :m] = Mqx
+        Md[:, :m, m:] = Mqx.transpose(0, 2, 1)
+        Md[:, m:, m:] = Mqq
+        # off-diagonal q_t with x_(t-1): (b D Gq)_t^T Sel C1_(t-1)
+        Pb = _legsum(bD[1:, :, None] * Gq[1:], sel)
+        Mo[1:, m:, :m] = np.matmul(Pb, self.C1[:-1])
+        k = np.zeros((T, p))
+        kappa = 0.0
+        if self.has_s:
+            Dg = D * self.g
+            v = (a * Dg) @ sel
+            v[:-1] += (b * Dg)[1:] @ sel
+            k[:, :m] = _bvm(v, self.C1)
+            k[:, m:] = _bvm(Dg, Gq)
+            if self.has_fq:
+                k[:-1, m:] += _bvm(Dg[1:], self.Fq[1:])
+            kappa = float(np.sum(Dg * self.g))
+        return Md, Mo, k, kappa
+
+
+def _bmv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Batched ``A[t] @ x[t]``: (T, i, j), (T, j) -> (T, i)."""
+    return np.matmul(A, x[:, :, None])[:, :, 0]
+
+
+def _bvm(x: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Batched ``x[t] @ A[t]``: (T, i), (T, i, j) -> (T, j)."""
+    return np.matmul(x[:, None, :], A)[:, 0]
+
+
+def _legsum(X: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """``X[t]^T sel`` for ``X`` (T, r, q), ``sel`` (r, n): one GEMM, result (T, q, n)."""
+    T, r, q = X.shape
+    return (X.transpose(0, 2, 1).reshape(T * q, r) @ sel).reshape(T, q, -1)
+
+
+_Op = _DenseOperator | _LegOperator
+
+
+def _operator(slp: StagedLP) -> _Op:
+    """The structured operator when the LP carries a leg-structure hint, else the dense one."""
+    return _LegOperator(slp) if slp.legs is not None else _DenseOperator(slp)
+
+
+# --------------------------------------------------------------------------- factorisation
+def _banded(Md: np.ndarray, Mo: np.ndarray) -> np.ndarray:
+    """Lower banded storage ``ab[i, j] = M[j + i, j]`` (``i < 2p``) of the block-tridiagonal M.
+
+    Column ``j = t p + b`` holds block column ``t`` of ``[Md_t; Mo_(t+1)]`` from row ``b`` on,
+    so diagonal ``i`` of ``ab`` is the ``-i``-th diagonal of that ``2p x p`` stack. The result
+    is Fortran-ordered (what LAPACK takes without a copy).
+    """
+    T, p, _ = Md.shape
+    Q = np.zeros((T, 2 * p, p))
+    Q[:, :p] = Md
+    Q[:-1, p:] = Mo[1:]
+    abf = np.zeros((T, p, 2 * p))  # abf[t, b, i] = ab[i, t p + b]
+    for i in range(2 * p):
+        d = np.diagonal(Q, offset=-i, axis1=1, axis2=2)
+        abf[:, : d.shape[1], i] = d
+    return abf.reshape(T * p, 2 * p).T
+
+
+class _NumericalError(RuntimeError):
+    pass
+
+
+class _Factor:
+    """Regularised Cholesky factor of the arrow matrix ``[[K, k], [k^T, kappa]]``.
+
+    ``K`` (block-tridiagonal) is Jacobi-scaled to unit diagonal, so the regularisation
+    ``reg`` is relative; it is raised a hundredfold while LAPACK reports a non-positive pivot.
+    """
+
+    def __init__(self, Md, Mo, k, kappa, has_s: bool, reg: float = 1e-13):
+        T, p, _ = Md.shape
+        self.shape = (T, p)
+        diag = np.diagonal(Md, axis1=1, axis2=2)
+        if not (np.isfinite(Md).all() and np.isfinite(Mo).all()) or not (diag > 0).any():
+            raise _NumericalError("normal matrix is not finite or has no positive diagonal")
+        sc = 1.0 / np.sqrt(np.maximum(diag, 1e-30 * float(diag.max())))
+        Ms = Md * sc[:, :, None] * sc[:, None, :]
+        Ms[:, np.arange(p), np.arange(p)] += reg
+        Os = np.zeros_like(Mo)
+        Os[1:] = Mo[1:] * sc[1:, :, None] * sc[:-1, None, :]
+        self.scale = sc.reshape(-1)
+        delta = reg
+        for _ in range(8):
+            c, info = lapack.dpbtrf(_banded(Ms, Os), lower=1, overwrite_ab=1)
+            if info == 0:
+                break
+            Ms[:, np.arange(p), np.arange(p)] += 99.0 * delta
+            delta *= 100.0
+        else:
+            raise _NumericalError(f"banded Cholesky failed (info={info})")
+        if delta > reg:
+            log.debug("banded Cholesky regularised to %.1e", delta)
+        self.c = c
+        self.delta = delta
+        self.has_s = has_s
+        if has_s:
+            self.k = k.reshape(-1)
+            self.v = self._solve_k(self.k)
+            self.sigma = kappa - float(self.k @ self.v)
+            floor = 1e-14 * max(abs(kappa), 1e-300)
+            if not self.sigma > floor:
+                self.sigma = floor + max(self.sigma, 0.0)
+
+    def _solve_k(self, rhs: np.ndarray) -> np.ndarray:
+        x, info = lapack.dpbtrs(self.c, (self.scale * rhs)[:, None], lower=1, overwrite_b=1)
+        if info != 0:
+            raise _NumericalError(f"banded solve failed (info={info})")
+        return self.scale * x[:, 0]
+
+    def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
+        u = self._solve_k(ry.reshape(-1))
+        if not self.has_s:
+            return u.reshape(self.shape), 0.0
+        ds = (rs - float(self.k @ u)) / self.sigma
+        return (u - self.v * ds).reshape(self.shape), ds
+
+
+def _normal_solve(op: _Op, D: np.ndarray, fac: _Factor, ry, rs, refine: int = 2, x0=None):
+    """Solve ``A^T D A dz = (ry, rs)`` with the factor (from ``x0`` if given), plus up to
+    ``refine`` steps of iterative refinement."""
+    dy, ds = fac.solve(ry, rs) if x0 is None else x0
+    scale = max(float(np.max(np.abs(ry), initial=0.0)), abs(rs), 1e-300)
+    for _ in range(refine):
+        My, Ms = op.apply_t(D * op.apply(dy, ds))
+        ey, es = ry - My, rs - Ms
+        err = max(float(np.max(np.abs(ey), initial=0.0)), abs(es))
+        if err <= 1e-14 * scale:
+            break
+        cy, cs = fac.solve(ey, es)
+        dy, ds = dy + cy, ds + cs
+    return dy, ds
+
+
+def _step(v: np.ndarray, dv: np.ndarray) -> float:
+    """Largest ``a`` with ``v + a dv >= 0`` (``inf`` if none bounds it)."""
+    ratio = np.divide(-v, dv, out=np.full_like(v, np.inf), where=dv < 0)
+    return float(ratio.min())
+
+
+def _initial_point(op: _Op, e: np.ndarray, c: np.ndarray, cg: float):
+    """Mehrotra's starting point from least-squares estimates (normal matrix with D = 1)."""
+    ones = np.ones_like(e)
+    fac = _Factor(*op.normal(ones), op.has_s)
+    ry, rs = op.apply_t(e)
+    y, s = _normal_solve(op, ones, fac, ry, rs)
+    w = e - op.apply(y, s)
+    vy, vs = _normal_solve(op, ones, fac, -c, -cg)
+    lam = -op.apply(vy, vs)
+    w = w + max(-1.5 * float(w.min()), 0.0)
+    lam = lam + max(-1.5 * float(lam.min()), 0.0)
+    wl = float(np.sum(w * lam))
+    w = w + 0.5 * wl / max(float(lam.sum()), 1e-300)
+    lam = lam + 0.5 * wl / max(float(w.sum()), 1e-300)
+    floor = 1e-2 * max(1.0, float(np.max(np.abs(e))))
+    return y, s, np.maximum(w, floor), np.maximum(lam, 1e-2)
+
+
+def _certified_dual(
+    op: _Op, lam: np.ndarray, w: np.ndarray, e: np.ndarray, c: np.ndarray, cg: float
+) -> float:
+    r"""A dual objective that is a valid lower bound, or ``-inf``.
+
+    The multiplier is restricted to the rows guessed active (:math:`\lambda_i > w_i`), the
+    others set to zero, and projected onto :math:`A^\top\lambda + c = 0` with weights
+    :math:`\lambda`: :math:`\lambda' = \lambda - \Lambda A (A^\top \Lambda A)^{-1}
+    (A^\top\lambda + c)` (twice, to remove rounding). If :math:`\lambda' \ge 0` it is dual
+    feasible (to rounding) and :math:`-e^\top\lambda'` bounds the optimum from below.
+    """
+    lam = np.where(lam > w, lam, 0.0)
+    for _ in range(2):
+        ry, rs = op.apply_t(lam)
+        ry, rs = ry + c, rs + cg
+        try:
+            fac = _Factor(*op.normal(lam), op.has_s, reg=1e-14)
+            vy, vs = _normal_solve(op, lam, fac, ry, rs, refine=2)
+        except _NumericalError:
+            return -np.inf
+        lam = lam - lam * op.apply(vy, vs)
+        if lam.min() < 0:
+            return -np.inf
+    return -float(np.sum(e * lam))
+
+
+def _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine: int = 0, x0=None):
+    """Newton direction for residuals ``rp``, ``(ry, rs)`` and complementarity ``rc``.
+
+    Solves ``A dz + dw = -rp``, ``A^T dl = -(ry, rs)``, ``W dl + Lam dw = -rc``.
+    """
+    q = (rc - lam * rp) / w
+    qy, qs = op.apply_t(q)
+    dy, ds = _normal_solve(op, D, fac, -ry + qy, -rs + qs, refine, x0)
+    dw = -rp - op.apply(dy, ds)
+    dl = (-rc - lam * dw) / w
+    return dy, ds, dw, dl
+
+
+def _steps(w, lam, d, eta: float = 1.0) -> tuple[float, float]:
+    return min(1.0, eta * _step(w, d[2])), min(1.0, eta * _step(lam, d[3]))
+
+
+def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine):
+    """Mehrotra predictor-corrector plus Gondzio centrality correctors.
+
+    The directions are computed without refinement; the final one is refined ``refine``
+    times against its combined complementarity target.
+    """
+    aff = _direction(op, D, fac, w, lam, rp, ry, rs, w * lam)
+    ap, ad = _steps(w, lam, aff)
+    mu_aff = float(np.sum((w + ap * aff[2]) * (lam + ad * aff[3]))) / w.size
+    sigma = min((mu_aff / mu) ** 3, 1.0) if mu > 0 else 0.0
+    rc = w * lam + aff[2] * aff[3] - sigma * mu
+    d = _direction(op, D, fac, w, lam, rp, ry, rs, rc)
+    ap, ad = _steps(w, lam, d)
+    target = sigma * mu
+    for _ in range(n_correctors):
+        a_min = min(ap, ad)
+        if a_min >= 0.99:
+            break
+        at = min(1.0, 1.5 * a_min + 0.1)
+        v = (w + at * d[2]) * (lam + at * d[3])
+        corr = np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
+        nrc = rc - corr
+        nd = _direction(op, D, fac, w, lam, rp, ry, rs, nrc)
+        nap, nad = _steps(w, lam, nd)
+        if min(nap, nad) < a_min + 0.1 * (at - a_min):
+            break
+        d, rc, ap, ad = nd, nrc, nap, nad
+    if refine:
+        d = _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine, x0=(d[0], d[1]))
+    return d, sigma
+
+
+def solve_staged(
+    slp: StagedLP,
+    tol: float = 1e-9,
+    max_iter: int = 100,
+    n_correctors: int = 2,
+    dual_tol: float = 1e-7,
+) -> StagedSolution:
+    r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
+
+    Parameters
+    ----------
+    slp : StagedLP
+    tol : float
+        Stop when the relative gap :math:`|p - d| / \max(|p|, |d|, 10^{-9})` and the relative
+        primal residual :math:`\|Az + w - e\|_\infty / (1 + \|e\|_\infty)` are below it and
+        the relative dual residual :math:`\|A^\top\lambda + c\|_\infty / (1 + \|c\|_\infty)`
+        is below ``dual_tol``.
+    max_iter : int
+    n_correctors : int
+        Maximum Gondzio centrality correctors per iteration.
+    dual_tol : float
+        Tolerance on the relative dual residual. The normal equations limit its accuracy to
+        about ``eps * max(D) * |dz|`` (``1e-8``--``1e-7`` on long trajectories), so it is looser
+        than ``tol`` by default; the final ``dual_objective`` is certified separately.
+
+    Returns
+    -------
+    StagedSolution
+        Objectives in N (times ``slp.objective_scale``).
+    """
+    t0 = time.perf_counter()
+    op = _operator(slp)
+    e = np.ascontiguousarray(slp.e, dtype=float)
+    c = np.ascontiguousarray(slp.c, dtype=float)
+    cg = float(slp.c_glob) if slp.has_global else 0.0
+    e_norm = 1.0 + float(np.max(np.abs(e)))
+    c_norm = 1.0 + max(float(np.max(np.abs(c))), abs(cg))
+    status, it = "max_iter", 0
+    best: dict | None = None  # the iterate with the smallest max(gap, pres, dres)
+    stall = 0
+    try:
+        y, s, w, lam = _initial_point(op, e, c, cg)
+        for it in range(max_iter + 1):
+            rp = op.apply(y, s) + w - e
+            ry, rs = op.apply_t(lam)
+            ry, rs = ry + c, rs + cg
+            pobj = float(np.sum(c * y)) + cg * s
+            dobj = -float(np.sum(e * lam))
+            mu = float(np.sum(w * lam)) / w.size
+            pres = float(np.max(np.abs(rp))) / e_norm
+            dres = max(float(np.max(np.abs(ry))), abs(rs)) / c_norm
+            gap = abs(pobj - dobj) / max(abs(pobj), abs(dobj), 1e-9)
+            log.debug(
+                "it %3d  p %.10e  d %.10e  gap %.2e  pres %.2e  dres %.2e  mu %.2e",
+                it,
+                pobj,
+                dobj,
+                gap,
+                pres,
+                dres,
+                mu,
+            )
+            merit = max(gap, pres, dres / dual_tol * tol)
+            if best is None or merit < best["merit"]:
+                best = dict(
+                    merit=merit, y=y, s=s, w=w, lam=lam, gap=gap, pres=pres, dres=dres, it=it
+                )
+                stall = 0
+            else:
+                stall += 1
+            if gap <= tol and pres <= tol and dres <= dual_tol:
+                status = "optimal"
+                break
+            if _primal_infeasible(op, lam, e, c_norm):
+                status = "infeasible"
+                break
+            if pobj < -1e10 * e_norm and pres < 1e-6:
+                status = "unbounded"
+                break
+            if it == max_iter or (stall >= 5 and best["merit"] < 1e-5):
+                break
+            if mu < 1e-18 * max(1.0, abs(pobj)):
+                break  # complementarity exhausted: further steps only amplify rounding
+            D = lam / w
+            fac = _Factor(*op.normal(D), op.has_s)
+            refine = 1 if (fac.delta > 1e-13 or gap < 1e-4) else 0
+            d, sigma = _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine)
+            eta = max(0.9, 1.0 - 10 * mu)
+            ap, ad = _steps(w, lam, d, eta)
+            log.debug("    sigma %.2e  ap %.3f  ad %.3f", sigma, ap, ad)
+            y, s, w = y + ap * d[0], s + ap * d[1], w + ap * d[2]
+            lam = lam + ad * d[3]
+            if not (np.isfinite(y).all() and np.isfinite(lam).all() and np.isfinite(s)):
+                raise _NumericalError("non-finite iterate")
+            w = np.maximum(w, 1e-300)
+            lam = np.maximum(lam, 1e-300)
+    except _NumericalError as err:
+        log.warning("banded IPM: %s at iteration %d", err, it)
+        status = "numerical_error"
+    if status in ("infeasible", "unbounded") or best is None:
+        return _finish(slp, t0, status, it, None, -np.inf, False)
+    if status != "optimal":
+        ok = best["gap"] <= tol and best["pres"] <= tol and best["dres"] <= dual_tol
+        status = "optimal" if ok else status
+    dual = _certified_dual(op, best["lam"], best["w"], e, c, cg)
+    certified = bool(np.isfinite(dual))
+    if certified and status != "optimal":
+        pobj = float(np.sum(c * best["y"])) + cg * best["s"]
+        cgap = (pobj - dual) / max(abs(pobj), abs(dual), 1e-9)
+        if best["pres"] <= tol and 0 <= cgap <= tol:
+            status = "optimal"
+    if not certified:
+        dual = -float(np.sum(e * best["lam"]))
+        log.info("banded IPM: dual projection failed; dual objective is the raw LP dual value")
+    return _finish(slp, t0, status, it, best, dual, certified, c, cg)
+
+
+def _finish(slp, t0, status, it, best, dual, certified, c=None, cg=0.0) -> StagedSolution:
+    sc = slp.objective_scale
+    elapsed = time.perf_counter() - t0
+    if best is None:
+        y = np.full((slp.n_samples, slp.n_vars), np.nan)
+        return StagedSolution(y, np.nan, np.nan, -np.inf, it, status, elapsed)
+    pobj = float(np.sum(c * best["y"])) + cg * best["s"]
+    log.info(
+        "banded IPM: %s in %d iterations, %.3f s, objective %.10g, dual %.10g",
+        status,
+        it,
+        elapsed,
+        pobj * sc,
+        dual * sc,
+    )
+    return StagedSolution(
+        y=best["y"],
+        s=float(best["s"]),
+        objective=pobj * sc,
+        dual_objective=dual * sc,
+        iterations=it,
+        status=status,
+        solve_time=elapsed,
+        primal_residual=best["pres"],
+        dual_residual=best["dres"],
+        gap=best["gap"],
+        certified=certified,
+    )
+
+
+def _primal_infeasible(op: _Op, lam: np.ndarray, e: np.ndarray, c_norm: float) -> bool:
+    """Farkas test: ``lam >= 0`` with ``A^T lam ~ 0`` and ``e^T lam < 0`` (scaled)."""
+    et_l = float(np.sum(e * lam))
+    if et_l >= -1e6 * c_norm:
+        return False
+    aty, ats = op.apply_t(lam)
+    return max(float(np.max(np.abs(aty))), abs(ats)) / -et_l < 1e-9

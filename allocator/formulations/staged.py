@@ -1,0 +1,450 @@
+r"""Whole-trajectory allocation LPs in block-banded ("staged") form.
+
+With the null-space split :math:`\tau_t = C_{2,t} + C_{1,t} x_t` (``problem.least_norm``,
+``problem.null_basis``) the dynamics hold exactly and the trajectory LPs of SPEC §4 couple a
+sample only to its predecessor and to one optional global scalar ``s``:
+
+.. math::
+    \min_{y, s}\; \sum_t c_t^\top y_t + c_{glob}\, s \quad\text{s.t.}\quad
+    G_t y_t + F_t y_{t-1} + g_t s \le e_t \quad (t = 0, \dots, T-1,\; F_0 = 0).
+
+Everything is in scaled units: forces are divided by ``problem.force_scale`` (so the solver
+sees O(1) numbers); :attr:`StagedLP.objective_scale` converts the objective back to N.
+
+Per-sample variables ``y_t = (x_t, h_t[, u_t])`` with ``x_t`` in :math:`R^m` (``m = n - 6``),
+``h_t`` the peak-force epigraph and ``u_t`` the mutation epigraph (penalty form, ``w > 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..problem import AllocationProblem
+from .program import LinearProgram
+
+__all__ = [
+    "LegStructure",
+    "StagedLP",
+    "build_penalty_trajectory",
+    "build_constrained_trajectory",
+    "staged_forces",
+]
+
+_PAD_RHS = 1.0  # right-hand side of an all-zero padding row (always satisfied)
+
+
+@dataclass(frozen=True)
+class LegStructure:
+    r"""Optional hint that every row touches the null-space coordinates through one leg.
+
+    For every row ``i`` with ``leg[i] = k >= 0``:
+    ``G[t, i, :m] = a[t, i] * basis[t, k]`` and ``F[t, i, :m] = b[t, i] * basis[t-1, k]``
+    (``basis[t, k]`` is row ``k`` of :math:`C_{1,t}`); rows with ``leg[i] = -1`` have zero
+    ``x`` parts (``a = b = 0``). Solvers use it to form :math:`A^\top D A` from
+    :math:`C_{1,t}^\top \operatorname{diag}(d_t) C_{1,t}` products (``n`` instead of ``r`` rows).
+
+    Attributes
+    ----------
+    basis : (T, n, m)
+    leg : (r,) int
+    a, b : (T, r)
+    """
+
+    basis: np.ndarray
+    leg: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+
+
+@dataclass(frozen=True)
+class StagedLP:
+    r"""A block-banded LP :math:`\min \sum_t c_t^\top y_t + c_{glob} s` s.t.
+    :math:`G_t y_t + F_t y_{t-1} + g_t s \le e_t`.
+
+    Attributes
+    ----------
+    G, F : (T, r, p)
+        Row blocks on ``y_t`` and ``y_(t-1)`` (``F[0] = 0``). Dimensionless (scaled units).
+    g : (T, r)
+        Column of the global scalar ``s`` (zeros when there is none).
+    e : (T, r)
+        Right-hand sides (scaled force units). All-zero padding rows have ``e = 1``.
+    c : (T, p)
+        Objective on ``y_t``.
+    c_glob : float or None
+        Objective on ``s``; ``None`` means the LP has no global scalar.
+    objective_scale : float
+        LP objective times this is the physical objective [N].
+    force_scale : float
+        Force unit of the scaled variables [N].
+    n_null : int
+        ``m``: the first ``m`` entries of ``y_t`` are the null-space coordinates ``x_t``.
+    meta : dict
+        Formulation details (kind, stage, weight or bound, column roles).
+    legs : LegStructure or None
+        Optional structure hint (see :class:`LegStructure`), set by the builders.
+    """
+
+    G: np.ndarray
+    F: np.ndarray
+    g: np.ndarray
+    e: np.ndarray
+    c: np.ndarray
+    c_glob: float | None
+    objective_scale: float = 1.0
+    force_scale: float = 1.0
+    n_null: int = 0
+    meta: dict = field(default_factory=dict, compare=False)
+    legs: LegStructure | None = field(default=None, compare=False)
+
+    def __post_init__(self):
+        T, r, p = self.G.shape
+        if self.F.shape != (T, r, p):
+            raise ValueError(f"F must have shape {(T, r, p)}, got {self.F.shape}")
+        for name, shape in (("g", (T, r)), ("e", (T, r)), ("c", (T, p))):
+            if getattr(self, name).shape != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {getattr(self, name).shape}")
+        if np.any(self.F[0]):
+            raise ValueError("F[0] must be zero (no sample before the first)")
+
+    @property
+    def n_samples(self) -> int:
+        """``T``."""
+        return self.G.shape[0]
+
+    @property
+    def n_rows(self) -> int:
+        """``r``: inequalities per sample."""
+        return self.G.shape[1]
+
+    @property
+    def n_vars(self) -> int:
+        """``p``: variables per sample."""
+        return self.G.shape[2]
+
+    @property
+    def has_global(self) -> bool:
+        """Whether the global scalar ``s`` exists."""
+        return self.c_glob is not None
+
+    def to_linear_program(self) -> LinearProgram:
+        r"""The same LP as a sparse :class:`LinearProgram` in ``z = (y_0, ..., y_{T-1}[, s])``.
+
+        All-zero padding rows are dropped. Assembly is vectorised (COO -> CSC).
+        """
+        T, r, p = self.G.shape
+        N = T * p + (1 if self.has_global else 0)
+        rows = np.arange(T * r).reshape(T, r)
+        cols = np.arange(T * p).reshape(T, p)
+        parts_i, parts_j, parts_v = [], [], []
+        ti, ri, pi = np.nonzero(self.G)
+        parts_i.append(rows[ti, ri])
+        parts_j.append(cols[ti, pi])
+        parts_v.append(self.G[ti, ri, pi])
+        ti, ri, pi = np.nonzero(self.F)
+        parts_i.append(rows[ti, ri])
+        parts_j.append(cols[ti - 1, pi])
+        parts_v.append(self.F[ti, ri, pi])
+        if self.has_global:
+            ti, ri = np.nonzero(self.g)
+            parts_i.append(rows[ti, ri])
+            parts_j.append(np.full(ti.size, T * p))
+            parts_v.append(self.g[ti, ri])
+        i = np.concatenate(parts_i)
+        A = sp.coo_matrix(
+            (np.concatenate(parts_v), (i, np.concatenate(parts_j))), shape=(T * r, N)
+        ).tocsr()
+        keep = np.diff(A.indptr) > 0
+        b = self.e.reshape(-1)
+        keep |= b < 0  # an empty row with negative rhs is infeasible: keep it visible
+        A = A[keep].tocsc()
+        c = self.c.reshape(-1)
+        if self.has_global:
+            c = np.concatenate([c, [self.c_glob]])
+        layout = {"T": T, "p": p, "has_global": self.has_global, "n_null": self.n_null}
+        layout.update(self.meta)
+        return LinearProgram(
+            c=np.ascontiguousarray(c, dtype=float),
+            A_ub=A,
+            b_ub=b[keep].copy(),
+            objective_scale=self.objective_scale,
+            layout=layout,
+        )
+
+    def split_solution(self, z: np.ndarray) -> tuple[np.ndarray, float]:
+        """Split a stacked solution ``z`` of :meth:`to_linear_program` into ``(y (T, p), s)``."""
+        T, p = self.n_samples, self.n_vars
+        y = np.asarray(z[: T * p], dtype=float).reshape(T, p)
+        s = float(z[T * p]) if self.has_global else 0.0
+        return y, s
+
+
+# ----------------------------------------------------------------------------- row blocks
+class _Rows:
+    """Accumulates row groups ``(G, F, g, e)`` of shape ``(T, k, p)`` / ``(T, k)``."""
+
+    def __init__(self, T: int, p: int):
+        self.T, self.p = T, p
+        self.G: list[np.ndarray] = []
+        self.F: list[np.ndarray] = []
+        self.g: list[np.ndarray] = []
+        self.e: list[np.ndarray] = []
+        self.leg: list[np.ndarray] = []
+        self.a: list[np.ndarray] = []
+        self.b: list[np.ndarray] = []
+
+    def add(self, G, e, F=None, g=None, leg=None, a=None, b=None) -> None:
+        """Add rows; ``leg``/``a``/``b`` describe their ``x`` parts (see LegStructure)."""
+        k = e.shape[1]
+        self.G.append(G)
+        self.F.append(np.zeros((self.T, k, self.p)) if F is None else F)
+        self.g.append(np.zeros((self.T, k)) if g is None else g)
+        self.e.append(e)
+        self.leg.append(np.full(k, -1) if leg is None else np.asarray(leg))
+        self.a.append(np.zeros((self.T, k)) if a is None else a)
+        self.b.append(np.zeros((self.T, k)) if b is None else b)
+
+    def stack(self, basis: np.ndarray):
+        cat = [np.concatenate(x, axis=1) for x in (self.G, self.F, self.g, self.e)]
+        legs = LegStructure(
+            basis,
+            np.concatenate(self.leg),
+            np.concatenate(self.a, axis=1),
+            np.concatenate(self.b, axis=1),
+        )
+        return (*cat, legs)
+
+
+def _pad(rows: np.ndarray, G: np.ndarray, e: np.ndarray, F: np.ndarray | None, a, b):
+    """Turn the rows where ``rows`` (T, k) is true into all-zero padding rows (``e = 1``)."""
+    if rows.any():
+        G[rows] = 0.0
+        a[rows] = 0.0
+        if F is not None:
+            F[rows] = 0.0
+            b[rows] = 0.0
+        e = np.where(rows, _PAD_RHS, e)
+    return e
+
+
+def _scaled_split(problem: AllocationProblem):
+    fs = problem.force_scale
+    return problem.least_norm / fs, problem.null_basis, fs
+
+
+def _force_rows(rows: _Rows, c2, C1, p: int, col: int) -> None:
+    r"""``±(c2 + C1 x) - h <= 0`` (``col`` = column of ``h``)."""
+    T, n, m = C1.shape
+    for sign in (1.0, -1.0):
+        G = np.zeros((T, n, p))
+        G[:, :, :m] = sign * C1
+        G[:, :, col] = -1.0
+        rows.add(G, -sign * c2, leg=np.arange(n), a=np.full((T, n), sign))
+
+
+def _difference_rows(
+    rows: _Rows, c2, C1, p: int, bound: np.ndarray | None, u_col: int | None
+) -> None:
+    r"""``±(tau_t - tau_(t-1)) - u_t <= bound_t`` for ``t >= 1``; padding at ``t = 0``.
+
+    ``bound``: ``(T, n)`` scaled (may be ``inf``) or ``None`` for zero; ``u_col`` the column of
+    ``u_t`` (or ``None``).
+    """
+    T, n, m = C1.shape
+    dc2 = np.zeros((T, n))
+    dc2[1:] = c2[1:] - c2[:-1]
+    for sign in (1.0, -1.0):
+        G = np.zeros((T, n, p))
+        F = np.zeros((T, n, p))
+        G[1:, :, :m] = sign * C1[1:]
+        F[1:, :, :m] = -sign * C1[:-1]
+        e = -sign * dc2 + (0.0 if bound is None else bound)
+        if u_col is not None:
+            G[1:, :, u_col] = -1.0
+        a = np.full((T, n), sign)
+        b = np.full((T, n), -sign)
+        pad = ~np.isfinite(e)
+        pad[0] = True
+        e = _pad(pad, G, e, F, a, b)
+        rows.add(G, e, F=F, leg=np.arange(n), a=a, b=b)
+
+
+def _bound_rows(rows: _Rows, problem: AllocationProblem, c2, C1, p: int, fs: float) -> None:
+    """``lower <= tau <= upper`` where finite (only leg columns with some finite bound)."""
+    T, n, m = C1.shape
+    for lim, sign in ((problem.upper, 1.0), (problem.lower, -1.0)):
+        if lim is None:
+            continue
+        legs = np.flatnonzero(np.isfinite(lim).any(axis=0))
+        if legs.size == 0:
+            continue
+        G = np.zeros((T, legs.size, p))
+        G[:, :, :m] = sign * C1[:, legs, :]
+        e = sign * (lim[:, legs] / fs - c2[:, legs])
+        a = np.full((T, legs.size), sign)
+        e = _pad(~np.isfinite(e), G, e, None, a, None)
+        rows.add(G, e, leg=legs, a=a)
+
+
+def _mutation_bound(problem: AllocationProblem, K: float | None, fs: float):
+    """Scaled per-leg mutation bound ``min(K, max_mutation)``, ``(T, n)`` or ``None``."""
+    T, n = problem.n_samples, problem.n_forces
+    bound = None if K is None else np.full((T, n), K / fs)
+    if problem.max_mutation is not None:
+        mm = problem.max_mutation / fs
+        bound = mm if bound is None else np.minimum(bound, mm)
+    return bound
+
+
+def _check_stage(stage: int, cap: float | None) -> None:
+    if stage not in (1, 2):
+        raise ValueError(f"stage must be 1 or 2, got {stage}")
+    if stage == 2 and (cap is None or not np.isfinite(cap)):
+        raise ValueError("stage 2 needs a finite cap (the stage-1 optimum) [N]")
+
+
+def build_penalty_trajectory(
+    problem: AllocationProblem, w: float, stage: int = 1, cap: float | None = None
+) -> StagedLP:
+    r"""Penalty form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.
+
+    Stage 1: :math:`\min S` s.t. :math:`-h_t \le \tau_{tk} \le h_t`,
+    :math:`-u_t \le \tau_{tk} - \tau_{t-1,k} \le u_t` (``t >= 1``), :math:`h_t + w u_t \le S`.
+    Stage 2: :math:`\min \sum_t (h_t + w u_t)` s.t. the same rows with ``S`` replaced by
+    ``cap``. Problem limits (``lower``, ``upper``, ``max_mutation``) are added as rows.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+    w : float >= 0 [-]
+        Mutation weight. With ``w = 0`` the variables ``u_t`` are omitted (``p = m + 1``).
+    stage : {1, 2}
+    cap : float [N]
+        Stage 2 only: the bound on every ``V_t`` (e.g. stage-1 ``V`` times ``1 + 1e-8``).
+
+    Returns
+    -------
+    StagedLP
+        ``y_t = (x_t, h_t[, u_t])`` in scaled units; stage 1 has the global ``s = S``.
+        The objective is ``S`` [N] (stage 1) or ``sum_t V_t`` [N] (stage 2) after
+        multiplication by ``objective_scale``.
+    """
+    if not np.isfinite(w) or w < 0:
+        raise ValueError(f"w must be finite and >= 0, got {w}")
+    _check_stage(stage, cap)
+    c2, C1, fs = _scaled_split(problem)
+    T, n, m = C1.shape
+    has_u = w > 0
+    h_col, u_col = m, (m + 1 if has_u else None)
+    p = m + 2 if has_u else m + 1
+    rows = _Rows(T, p)
+    _force_rows(rows, c2, C1, p, h_col)
+    if has_u:
+        _difference_rows(rows, c2, C1, p, None, u_col)
+        # u_0 has no difference rows: keep it >= 0 (it is bounded above by the V_0 row)
+        G = np.zeros((T, 1, p))
+        G[0, 0, u_col] = -1.0
+        e = np.full((T, 1), _PAD_RHS)
+        e[0] = 0.0
+        rows.add(G, e)
+    mb = _mutation_bound(problem, None, fs)
+    if mb is not None:
+        _difference_rows(rows, c2, C1, p, mb, None)
+    _bound_rows(rows, problem, c2, C1, p, fs)
+    # the coupling row (h_t + w u_t <= S or cap), divided by 1 + w
+    a = 1.0 / (1.0 + w)
+    G = np.zeros((T, 1, p))
+    G[:, 0, h_col] = a
+    if has_u:
+        G[:, 0, u_col] = a * w
+    c = np.zeros((T, p))
+    if stage == 1:
+        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
+        c_glob, obj_scale = 1.0, fs
+    else:
+        rows.add(G, np.full((T, 1), a * cap / fs))
+        c[:, h_col] = 1.0 / T
+        if has_u:
+            c[:, u_col] = w / T
+        c_glob, obj_scale = None, fs * T
+    G, F, g, e, legs = rows.stack(C1)
+    meta = {
+        "kind": "penalty",
+        "stage": stage,
+        "w": float(w),
+        "cap": cap,
+        "h_col": h_col,
+        "u_col": u_col,
+    }
+    return StagedLP(G, F, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
+
+
+def build_constrained_trajectory(
+    problem: AllocationProblem, K: float, stage: int = 1, cap: float | None = None
+) -> StagedLP:
+    r"""Mutation-constrained form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.
+
+    Stage 1: :math:`\min S` s.t. :math:`-h_t \le \tau_{tk} \le h_t`, :math:`h_t \le S`,
+    :math:`|\tau_{tk} - \tau_{t-1,k}| \le K` (``t >= 1``; combined with
+    ``problem.max_mutation`` by the minimum). Stage 2: :math:`\min \sum_t h_t` with
+    :math:`h_t \le` ``cap``.
+
+    Parameters
+    ----------
+    problem : AllocationProblem
+    K : float > 0 [N]
+        Mutation bound (``inf`` allowed: then only ``problem.max_mutation`` applies).
+    stage : {1, 2}
+    cap : float [N]
+        Stage 2 only: the bound on every ``H_t``.
+
+    Returns
+    -------
+    StagedLP
+        ``y_t = (x_t, h_t)`` in scaled units; stage 1 has the global ``s = S = H``.
+    """
+    if not K > 0:
+        raise ValueError(f"K must be > 0, got {K}")
+    _check_stage(stage, cap)
+    c2, C1, fs = _scaled_split(problem)
+    T, n, m = C1.shape
+    p, h_col = m + 1, m
+    rows = _Rows(T, p)
+    _force_rows(rows, c2, C1, p, h_col)
+    mb = _mutation_bound(problem, None if np.isinf(K) else K, fs)
+    if mb is not None:
+        _difference_rows(rows, c2, C1, p, mb, None)
+    _bound_rows(rows, problem, c2, C1, p, fs)
+    G = np.zeros((T, 1, p))
+    G[:, 0, h_col] = 1.0
+    c = np.zeros((T, p))
+    if stage == 1:
+        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
+        c_glob, obj_scale = 1.0, fs
+    else:
+        rows.add(G, np.full((T, 1), cap / fs))
+        c[:, h_col] = 1.0 / T
+        c_glob, obj_scale = None, fs * T
+    G, F, g, e, legs = rows.stack(C1)
+    meta = {
+        "kind": "constrained",
+        "stage": stage,
+        "K": float(K),
+        "cap": cap,
+        "h_col": h_col,
+        "u_col": None,
+    }
+    return StagedLP(G, F, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
+
+
+def staged_forces(problem: AllocationProblem, slp: StagedLP, y: np.ndarray) -> np.ndarray:
+    r"""Forces :math:`\tau_t = C_{2,t} + C_{1,t} x_t` from a solution ``y`` (T, p).
+
+    Returns ``(T, n)`` [N]; the dynamics hold to rounding by construction.
+    """
+    y = np.asarray(y, dtype=float)
+    x = y[:, : slp.n_null]
+    return problem.least_norm + slp.force_scale * np.einsum("tnm,tm->tn", problem.null_basis, x)

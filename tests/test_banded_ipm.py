@@ -1,0 +1,211 @@
+"""Banded interior-point solver vs Clarabel and HiGHS on small whole-trajectory LPs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import clarabel
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from allocator.backends import banded_ipm
+from allocator.backends.banded_ipm import solve_staged
+from allocator.formulations.staged import (
+    StagedLP,
+    build_constrained_trajectory,
+    build_penalty_trajectory,
+    staged_forces,
+)
+from allocator.metrics import mutation, peak_force, penalty_values
+from allocator.problem import AllocationProblem
+
+REL = 1e-7
+
+
+def make_problem(T: int, n: int, seed: int, limits: bool = False) -> AllocationProblem:
+    """Random smooth ``J_t = J0 + sin(t) J1 + cos(t) J2`` (full row rank) and smooth ``b_t``."""
+    rng = np.random.default_rng(seed)
+    J0, J1, J2 = (s * rng.standard_normal((6, n)) for s in (1.0, 0.3, 0.3))
+    th = np.linspace(0.0, 2.0 * np.pi, T, endpoint=False)
+    J = J0 + np.sin(th)[:, None, None] * J1 + np.cos(th)[:, None, None] * J2
+    J /= np.linalg.norm(J, axis=1, keepdims=True)
+    b = 1e3 * np.stack([np.sin(th + k) for k in range(6)], axis=1)
+    b[:, 2] += 1e4
+    if not limits:
+        return AllocationProblem(J, b)
+    free = AllocationProblem(J, b)
+    peak = np.abs(free.least_norm).max(axis=0)
+    upper = 1.05 * peak
+    lower = -1.05 * peak
+    lower[1] = -np.inf  # one leg with a one-sided bound
+    step = np.abs(np.diff(free.least_norm, axis=0)).max(axis=0)
+    return AllocationProblem(J, b, lower=lower, upper=upper, max_mutation=1.5 * step + 1.0)
+
+
+def clarabel_objective(slp: StagedLP) -> float:
+    lp = slp.to_linear_program()
+    A = lp.A_ub
+    P = sp.csc_matrix((lp.n_variables, lp.n_variables))
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = 1e-10
+    st.max_iter = 400
+    sol = clarabel.DefaultSolver(
+        P, lp.c, A, lp.b_ub, [clarabel.NonnegativeConeT(A.shape[0])], st
+    ).solve()
+    assert str(sol.status) in ("Solved", "AlmostSolved"), sol.status
+    return sol.obj_val * lp.objective_scale
+
+
+def highs_objective(slp: StagedLP) -> float:
+    lp = slp.to_linear_program()
+    res = linprog(lp.c, A_ub=lp.A_ub, b_ub=lp.b_ub, bounds=(None, None), method="highs")
+    assert res.status == 0, res.message
+    return res.fun * lp.objective_scale
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(a), abs(b))
+
+
+def check_solution(problem: AllocationProblem, slp: StagedLP, sol) -> np.ndarray:
+    assert sol.status == "optimal", sol
+    assert sol.dual_objective <= sol.objective + 1e-9 * abs(sol.objective)
+    F = staged_forces(problem, slp, sol.y)
+    res = problem.dynamics_residual(F)
+    assert res.max() <= 1e-9 * np.abs(problem.b).max()
+    fs = problem.force_scale
+    assert problem.bound_violation(F) <= 1e-7 * fs
+    assert problem.mutation_violation(F) <= 1e-7 * fs
+    return F
+
+
+def solve_and_compare(problem: AllocationProblem, slp: StagedLP):
+    sol = solve_staged(slp)
+    F = check_solution(problem, slp, sol)
+    assert rel(sol.objective, highs_objective(slp)) <= REL
+    assert rel(sol.objective, clarabel_objective(slp)) <= REL
+    return sol, F
+
+
+@pytest.mark.parametrize("limits", [False, True])
+@pytest.mark.parametrize("w", [500.0, 20.0, 0.0])
+def test_penalty_two_stages(w: float, limits: bool):
+    problem = make_problem(40, 12, seed=1, limits=limits)
+    slp1 = build_penalty_trajectory(problem, w)
+    sol1, F1 = solve_and_compare(problem, slp1)
+    V1 = penalty_values(F1, w).max()
+    assert rel(V1, sol1.objective) <= REL
+    cap = V1 * (1 + 1e-8)
+    slp2 = build_penalty_trajectory(problem, w, stage=2, cap=cap)
+    sol2, F2 = solve_and_compare(problem, slp2)
+    V2 = penalty_values(F2, w)
+    assert V2.max() <= cap * (1 + 1e-9)
+    assert rel(V2.sum(), sol2.objective) <= REL
+    # stage 2 keeps the stage-1 optimum and cannot do worse on the sum than stage 1 did
+    assert V2.sum() <= penalty_values(F1, w).sum() * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("limits", [False, True])
+def test_constrained_two_stages(limits: bool):
+    problem = make_problem(50, 18, seed=2, limits=limits)
+    K = 0.6 * np.abs(np.diff(problem.least_norm, axis=0)).max()
+    slp1 = build_constrained_trajectory(problem, K)
+    sol1, F1 = solve_and_compare(problem, slp1)
+    assert mutation(F1).max() <= K * (1 + 1e-7)
+    H1 = peak_force(F1).max()
+    assert rel(H1, sol1.objective) <= REL
+    slp2 = build_constrained_trajectory(problem, K, stage=2, cap=H1 * (1 + 1e-8))
+    sol2, F2 = solve_and_compare(problem, slp2)
+    assert mutation(F2).max() <= K * (1 + 1e-7)
+    assert peak_force(F2).max() <= H1 * (1 + 1e-8) * (1 + 1e-9)
+    assert rel(peak_force(F2).sum(), sol2.objective) <= REL
+
+
+def per_sample_minmax(problem: AllocationProblem, t: int) -> float:
+    """min_x max_k |tau_k| for one sample, by linprog in (tau, h) with J tau = b."""
+    J, b = problem.J[t], problem.b[t]
+    n = J.shape[1]
+    c = np.zeros(n + 1)
+    c[-1] = 1.0
+    eye = np.eye(n)
+    A_ub = np.block([[eye, -np.ones((n, 1))], [-eye, -np.ones((n, 1))]])
+    A_eq = np.hstack([J, np.zeros((6, 1))])
+    res = linprog(
+        c, A_ub=A_ub, b_ub=np.zeros(2 * n), A_eq=A_eq, b_eq=b, bounds=(None, None), method="highs"
+    )
+    assert res.status == 0
+    return res.fun
+
+
+def test_w_zero_is_worst_per_sample_minmax():
+    problem = make_problem(30, 12, seed=3)
+    sol = solve_staged(build_penalty_trajectory(problem, 0.0))
+    assert sol.status == "optimal"
+    ref = max(per_sample_minmax(problem, t) for t in range(problem.n_samples))
+    assert rel(sol.objective, ref) <= REL
+    # stage 2 with w = 0 decouples: every sample reaches its own min-max
+    cap = ref * (1 + 1e-8)
+    slp2 = build_penalty_trajectory(problem, 0.0, stage=2, cap=cap)
+    sol2 = solve_staged(slp2)
+    H = peak_force(staged_forces(problem, slp2, sol2.y))
+    each = np.array([per_sample_minmax(problem, t) for t in range(problem.n_samples)])
+    np.testing.assert_allclose(H, each, rtol=1e-6)
+
+
+def test_dense_operator_matches_structured():
+    problem = make_problem(20, 12, seed=4, limits=True)
+    slp = build_penalty_trajectory(problem, 100.0)
+    rng = np.random.default_rng(0)
+    # extra couplings of the non-null-space columns to the previous sample (Fq != 0)
+    m = slp.n_null
+    F = slp.F.copy()
+    F[1:, :5, m:] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
+    slp_fq = dataclasses.replace(slp, F=F)
+    for lp in (slp, slp_fq):
+        dense, legs = banded_ipm._DenseOperator(lp), banded_ipm._LegOperator(lp)
+        y = rng.standard_normal((lp.n_samples, lp.n_vars))
+        lam = rng.random(lp.e.shape)
+        np.testing.assert_allclose(dense.apply(y, 0.7), legs.apply(y, 0.7), atol=1e-12)
+        for u, v in zip(dense.apply_t(lam), legs.apply_t(lam), strict=True):
+            np.testing.assert_allclose(u, v, atol=1e-12)
+        for u, v in zip(dense.normal(lam), legs.normal(lam), strict=True):
+            np.testing.assert_allclose(u, v, atol=1e-11)
+    # the dense path (no structure hint) solves to the same optimum
+    plain = dataclasses.replace(slp, legs=None)
+    a, b = solve_staged(slp), solve_staged(plain)
+    assert a.status == b.status == "optimal"
+    assert rel(a.objective, b.objective) <= REL
+
+
+def test_linear_program_matches_blocks():
+    problem = make_problem(15, 12, seed=5, limits=True)
+    slp = build_penalty_trajectory(problem, 50.0)
+    lp = slp.to_linear_program()
+    rng = np.random.default_rng(1)
+    y = rng.standard_normal((slp.n_samples, slp.n_vars))
+    z = np.concatenate([y.ravel(), [0.3]])
+    op = banded_ipm._DenseOperator(slp)
+    Az = op.apply(y, 0.3).ravel()
+    keep = np.flatnonzero(
+        np.any(slp.G != 0, axis=2).ravel()
+        | np.any(slp.F != 0, axis=2).ravel()
+        | (slp.g != 0).ravel()
+    )
+    np.testing.assert_allclose(lp.A_ub @ z, Az[keep], atol=1e-12)
+    np.testing.assert_allclose(lp.b_ub, slp.e.ravel()[keep])
+
+
+def test_infeasible_mutation_bound_is_reported():
+    problem = make_problem(20, 12, seed=6, limits=True)
+    slp = build_constrained_trajectory(problem, 1e-6)  # bounds + tiny K: no solution
+    assert highs_status(slp) == 2
+    sol = solve_staged(slp)
+    assert sol.status != "optimal"
+
+
+def highs_status(slp: StagedLP) -> int:
+    lp = slp.to_linear_program()
+    return linprog(lp.c, A_ub=lp.A_ub, b_ub=lp.b_ub, bounds=(None, None), method="highs").status
