@@ -180,7 +180,8 @@ def _step(problem: AllocationProblem, w: float, solver, gap_tol, method) -> Allo
     alloc = StepAllocator(n, w, max_mutation=None if problem.max_mutation is None
                           else problem.max_mutation[0], force_scale=problem.force_scale,
                           backend=solver, tol=gap_tol)
-    if problem.max_mutation is not None and not np.all(problem.max_mutation == problem.max_mutation[0]):
+    mm = problem.max_mutation
+    if mm is not None and not np.all(mm == mm[0]):
         raise InvalidProblemError("max_mutation", "the step horizon takes one bound per leg "
                                   "(constant over time)")
     F = np.empty((T, n))
@@ -224,85 +225,93 @@ def _explain_infeasible(problem, t, err) -> InfeasibleError:
 
 
 # ------------------------------------------------------------------ trajectory horizon
-def _solve_staged(slp, solver: str, tol: float):
-    """Solve a StagedLP; returns (y, dual bound [N], iterations, native status, time)."""
+def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str, tol: float):
+    """One stage of a trajectory LP -> ``(forces or None, dual bound [N], info)``.
+
+    ``ipm`` solves the block-banded null-space form (:mod:`allocator.formulations.staged`);
+    the general LP backends solve the sparse direct form (:mod:`allocator.formulations.direct`).
+    """
+    t0 = time.perf_counter()
     if solver == "ipm":
         from .backends.banded_ipm import solve_staged
+        from .formulations.staged import (
+            build_constrained_trajectory,
+            build_penalty_trajectory,
+            staged_forces,
+        )
 
+        build = build_penalty_trajectory if kind == "penalty" else build_constrained_trajectory
+        slp = build(problem, param, stage=stage, cap=cap)
+        tb = time.perf_counter() - t0
         sol = solve_staged(slp, tol=min(tol, 1e-9))
+        info = {"iterations": sol.iterations, "status": sol.status,
+                "solve_time": sol.solve_time, "build_time": tb}
         if sol.status == "infeasible":
-            return None, None, sol.iterations, "infeasible", sol.solve_time
+            return None, None, info
         if sol.status != "optimal":
-            raise NotOptimalError("ipm", f"stopped with status {sol.status!r} after "
-                                  f"{sol.iterations} iterations (gap {sol.gap:.2e})", sol.status)
-        return sol.y, sol.dual_objective, sol.iterations, sol.status, sol.solve_time
+            raise NotOptimalError("ipm", f"stage {stage} stopped with status {sol.status!r} "
+                                  f"after {sol.iterations} iterations (gap {sol.gap:.2e})",
+                                  sol.status)
+        return staged_forces(problem, slp, sol.y), float(sol.dual_objective), info
     from .backends import solve_lp
+    from .formulations.direct import build_direct_trajectory, direct_forces
 
-    lp = slp.to_linear_program()
+    lp = build_direct_trajectory(problem, kind, param, stage=stage, cap=cap)
+    tb = time.perf_counter() - t0
     raw = solve_lp(lp, solver, tol=min(tol, 1e-9))
+    info = {"iterations": raw.iterations, "status": raw.native_status,
+            "solve_time": raw.solve_time, "build_time": tb}
     if raw.status == Status.INFEASIBLE:
-        return None, None, raw.iterations, "infeasible", raw.solve_time
+        return None, None, info
     if raw.status != Status.OPTIMAL:
-        raise NotOptimalError(solver, f"status {raw.native_status}", raw.native_status)
-    y, _ = slp.split_solution(raw.x)
-    dual = None if raw.dual_objective is None else raw.dual_objective * slp.objective_scale
-    return y, dual, raw.iterations, raw.native_status, raw.solve_time
+        raise NotOptimalError(solver, f"stage {stage}: status {raw.native_status}",
+                              raw.native_status)
+    F, glob = direct_forces(lp, raw.x)
+    info["global"] = glob
+    dual = None if raw.dual_objective is None else raw.dual_objective * lp.objective_scale
+    return F, dual, info
 
 
 def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap_tol):
-    from .formulations.staged import (
-        build_constrained_trajectory,
-        build_penalty_trajectory,
-        staged_forces,
-    )
-
     solver = solver or "ipm"
     if solver not in TRAJECTORY_SOLVERS:
         raise InvalidProblemError("solver", f"unknown trajectory solver {solver!r}; one of "
                                   f"{TRAJECTORY_SOLVERS}")
-    build = build_penalty_trajectory if kind == "penalty" else build_constrained_trajectory
     w = param if kind == "penalty" else 0.0
 
-    def value(F):
-        return float((peak_force(F) + w * mutation(F)).max())
+    def values(F):
+        return peak_force(F) + w * mutation(F)
 
-    t0 = time.perf_counter()
-    slp1 = build(problem, param, stage=1)
-    tb = time.perf_counter() - t0
-    y1, dual1, it1, st1, ts1 = _solve_staged(slp1, solver, gap_tol)
-    if y1 is None:
+    F1, dual1, info1 = _solve_stage(problem, kind, param, 1, None, solver, gap_tol)
+    if F1 is None:
         raise _trajectory_infeasible(problem, kind, param)
-    F1 = staged_forces(problem, slp1, y1)
-    V1 = value(F1)
+    V1 = float(values(F1).max())
     cap = V1 * (1.0 + STAGE2_TOLERANCE)
-    t1 = time.perf_counter()
-    slp2 = build(problem, param, stage=2, cap=cap)
-    tb += time.perf_counter() - t1
-    y2, dual2, it2, st2, ts2 = _solve_staged(slp2, solver, gap_tol)
-    if y2 is None:
+    F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol)
+    if F is None:
         raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's forces "
-                              "satisfy it", st2)
-    F = staged_forces(problem, slp2, y2)
+                              "satisfy it", info2["status"])
     verify(problem, F, solver, gap_tol)
-    V = value(F)
+    V_t = values(F)
+    V = float(V_t.max())
     if V > cap * (1 + gap_tol):
         raise NotOptimalError(solver, f"stage 2 broke the stage-1 cap: {V:.10g} > {cap:.10g}")
     gap1 = (V - dual1) / max(abs(V), 1.0)
-    sum_V = float((peak_force(F) + w * mutation(F)).sum())
-    gap2 = (sum_V - dual2) / max(abs(sum_V), 1.0) if dual2 is not None else np.nan
+    sum_V = float(V_t.sum())
+    gap2 = (sum_V - dual2) / max(abs(sum_V), 1.0) if dual2 is not None else float("nan")
     _log.info("%s trajectory (%s): V=%.6f bound=%.6f gap=%.2e; stage 2 sum=%.6f gap=%.2e",
               kind, solver, V, dual1, gap1, sum_V, gap2)
     if not gap1 <= gap_tol:
-        raise NotOptimalError(solver, f"relative gap {gap1:.2e} exceeds {gap_tol:g}")
+        raise NotOptimalError(solver, f"relative gap {gap1:.2e} exceeds {gap_tol:g} (V = "
+                              f"{V:.10g} N, dual bound {dual1:.10g} N)")
     cert = Certificate(V, float(dual1), max(float(gap1), 0.0), f"{solver} dual (stage 1)")
-    method = "penalty" if kind == "penalty" else "constrained"
-    info = {"stage1": {"V": V1, "bound": dual1, "iterations": it1, "status": st1,
-                       "solve_time": ts1},
-            "stage2": {"sum_V": sum_V, "bound": dual2, "gap": gap2, "iterations": it2,
-                       "status": st2, "solve_time": ts2},
+    info = {"stage1": {"V": V1, "bound": dual1, **info1},
+            "stage2": {"sum_V": sum_V, "bound": dual2, "gap": gap2, **info2},
             "max_mutation": param if kind == "constrained" else None}
-    return Allocation(F, method, solver, Status.OPTIMAL, w, "trajectory", V, cert, ts1 + ts2,
-                      tb, info)
+    solve_time = info1["solve_time"] + info2["solve_time"]
+    build_time = info1["build_time"] + info2["build_time"]
+    return Allocation(F, kind, solver, Status.OPTIMAL, w, "trajectory", V, cert, solve_time,
+                      build_time, info)
 
 
 def _trajectory_infeasible(problem, kind, param) -> InfeasibleError:

@@ -145,9 +145,10 @@ class StepAllocator:
 
     # ------------------------------------------------------------------ backends
     def _infeasible(self, detail: str):
-        return InfeasibleError(f"sample {self.samples}: no force satisfies the dynamics, the "
-                               f"bounds{' and the mutation bound' if self._prev is not None and self._mm is not None else ''}"
-                               f" ({detail})", sample=self.samples)
+        what = "bounds and the mutation bound" if self._prev is not None and self._mm is not None \
+            else "bounds"
+        return InfeasibleError(f"sample {self.samples}: no force satisfies the dynamics and the "
+                               f"{what} ({detail})", sample=self.samples)
 
     def _solve(self, lp: SampleLP):
         if self.backend == "daqp":
@@ -164,8 +165,8 @@ class StepAllocator:
         bl = np.concatenate([lp.zlo, lp.lo])
         if self._model is None:
             self._model = daqp.Model()
-            self._model.settings = {"eps_prox": 1e-2, "eta_prox": 1e-12, "primal_tol": 1e-10, "dual_tol": 1e-12,
-                                    "iter_limit": 10000}
+            self._model.settings = {"eps_prox": 1e-2, "eta_prox": 1e-12, "primal_tol": 1e-10,
+                                    "dual_tol": 1e-12, "iter_limit": 10000}
             sense = np.zeros(bu.size, dtype=np.int32)
             sense[nz : nz + 6] = 5
             flag, _ = self._model.setup(np.zeros((nz, nz)), lp.c, lp.A, bu, bl, sense)

@@ -30,7 +30,23 @@ _STATUS = {
 
 def solve_clarabel(lp, tol: float = 1e-9) -> RawSolution:
     r"""Solve with Clarabel: rows stacked as :math:`[A_{eq}; A_{ub}] z + s = [b_{eq}; b_{ub}]`,
-    :math:`s \in \{0\}^p \times \mathbb{R}_+^m`."""
+    :math:`s \in \{0\}^p \times \mathbb{R}_+^m`.
+
+    Clarabel sometimes ends "AlmostSolved" at tight tolerances on these badly scaled LPs; the
+    solve is then repeated once with the tolerance relaxed tenfold (the caller certifies the
+    answer by its own gap check, so a looser solver tolerance cannot pass unnoticed).
+    """
+    raw = _solve_clarabel(lp, tol)
+    if raw.native_status == "AlmostSolved" and tol < 1e-8:
+        retry = _solve_clarabel(lp, tol * 10)
+        return RawSolution(retry.x, retry.objective, retry.dual_objective, retry.status,
+                           f"{retry.native_status} (tol {tol * 10:g} after AlmostSolved at "
+                           f"{tol:g})", raw.iterations + retry.iterations,
+                           raw.solve_time + retry.solve_time, "clarabel")
+    return raw
+
+
+def _solve_clarabel(lp, tol: float) -> RawSolution:
     A_ub, b_ub = lp.stacked_inequalities()
     blocks, rhs, cones = [], [], []
     if lp.A_eq is not None and lp.A_eq.shape[0]:
