@@ -104,6 +104,20 @@ class StepAllocator:
         self._prev = None
         self.samples = 0
 
+    def set_previous(self, forces) -> None:
+        """Set the forces of the previous sample [N] (``None``: the next sample is a first).
+
+        Lets the allocator continue from forces chosen elsewhere (a controller, a heuristic).
+        """
+        if forces is None:
+            self.reset()
+            return
+        f = np.asarray(forces, dtype=float)
+        if f.shape != (self.n,) or not np.isfinite(f).all():
+            raise InvalidProblemError("forces", f"expected {self.n} finite values, got {f.shape}")
+        self._prev = f / self.scale
+        self.samples = max(self.samples, 1)
+
     @property
     def previous(self) -> np.ndarray | None:
         """Forces chosen at the previous sample [N], or ``None``."""

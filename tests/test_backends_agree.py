@@ -129,7 +129,7 @@ def test_step_allocator_warm_start_gives_same_answer_as_cold():
     for t in range(1, prob.n_samples):
         cold = StepAllocator(12, w=100.0, force_scale=prob.force_scale, backend="highs")
         cold.step(prob.J[t - 1], prob.b[t - 1])
-        cold._prev = Fw[t - 1].forces / cold.scale  # same previous forces
+        cold.set_previous(Fw[t - 1].forces)  # same previous forces
         r = cold.step(prob.J[t], prob.b[t])
         assert r.V == pytest.approx(Fw[t].V, rel=1e-8)
 
