@@ -1,0 +1,1 @@
+"""MCPM allocation benchmarks (``mcpm bench paper``; ``python -m benchmarks.paper``)."""

@@ -1,0 +1,79 @@
+"""``mcpm bench paper``: the paper benchmark (Section 5.2, Figs. 8-13), tables and figures.
+
+Runs :func:`benchmarks.paper.run_paper_benchmark` and writes PNG figures, Markdown tables,
+``results.csv``, ``summary.json`` and ``findings.md`` to ``--out`` (default
+``benchmarks/results``). Progress goes to stderr: a tqdm bar on a terminal, otherwise one
+line per stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _benchmarks():
+    """Import ``benchmarks.paper`` (the repository folder, not an installed package)."""
+    try:
+        from benchmarks import paper
+    except ImportError:
+        if str(_ROOT) not in sys.path:
+            sys.path.insert(0, str(_ROOT))
+        from benchmarks import paper
+    return paper
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``bench`` (with the ``paper`` suite) on an ``argparse`` sub-parser collection."""
+    p = subparsers.add_parser("bench", help="benchmarks (the paper's Section 5.2)",
+                              description=__doc__.splitlines()[0])
+    suites = p.add_subparsers(dest="suite", required=True, parser_class=type(p))
+    q = suites.add_parser("paper", help="the paper benchmark: figures, tables, findings",
+                          description=__doc__.splitlines()[0])
+    q.add_argument("--out", default=str(_ROOT / "benchmarks" / "results"), metavar="DIR",
+                   help="output folder (default: benchmarks/results)")
+    q.add_argument("--seed", type=int, default=0, help="PSO seed (default 0)")
+    q.add_argument("--quick", action="store_true",
+                   help="small subset for smoke tests (< 60 s)")
+    q.add_argument("--skip-growth", action="store_true", help="skip the growth study")
+    q.set_defaults(func=run)
+    return p
+
+
+def _progress():
+    """A stage callback: tqdm on a terminal, else a timestamped line per stage on stderr."""
+    t0 = time.perf_counter()
+    if sys.stderr.isatty():
+        try:
+            from tqdm.auto import tqdm
+        except ImportError:
+            tqdm = None
+        if tqdm is not None:
+            bar = tqdm(desc="bench paper", unit="stage", file=sys.stderr, leave=True)
+
+            def cb(msg: str) -> None:
+                bar.set_postfix_str(msg[:70], refresh=False)
+                bar.update(1)
+                if msg.startswith("done"):
+                    bar.close()
+                    print(msg, file=sys.stderr)
+
+            return cb
+
+    def line(msg: str) -> None:
+        print(f"[{time.perf_counter() - t0:7.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    return line
+
+
+def run(args) -> int:
+    paper = _benchmarks()
+    paper.run_paper_benchmark(args.out, seed=args.seed, quick=args.quick,
+                              skip_growth=args.skip_growth, progress=_progress())
+    return 0
