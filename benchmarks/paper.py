@@ -15,8 +15,7 @@ measured in the same run and ``growth.md`` the scaling study (T up to 100,000, l
 process's post-import baseline).
 
 Only the public API is used (``dynamics``, ``allocator``, ``allocator.formulations.staged``,
-``allocator.backends``), except :func:`set_previous_forces`, which sets
-``StepAllocator``'s private previous-force state (see its docstring).
+``allocator.backends``).
 
 Entry points: :func:`run_paper_benchmark` and ``mcpm bench paper [--quick] [--skip-growth]``.
 """
@@ -45,7 +44,6 @@ __all__ = [
     "QUICK_PSO_OPTIONS",
     "BenchmarkConfig",
     "run_paper_benchmark",
-    "set_previous_forces",
     "exact_step_given_previous",
     "load_problem",
     "write_findings",

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _random_problems import random_problem
 
 from allocator import AllocationProblem, allocate, null_space_split
-
-from _random_problems import random_problem
 
 
 def test_null_space_split_is_exact():

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from _random_problems import random_problem
 from scipy.optimize import linprog
 
 from allocator import StepAllocator, allocate
 from allocator.metrics import mutation, peak_force
-
-from _random_problems import random_problem
 
 
 def _linprog_sample(J, b, w, prev, lo=None, hi=None):

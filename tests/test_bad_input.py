@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _random_problems import random_problem
 
 from allocator import (
     AllocationProblem,
@@ -24,8 +25,6 @@ from dynamics import (
     read_trajectory_csv,
     sinusoidal_trajectory,
 )
-
-from _random_problems import random_problem
 
 
 def test_nan_in_J_names_argument_and_index():
