@@ -44,6 +44,12 @@ METHODS = ("least_norm", "minmax", "penalty", "constrained", "family")
 TRAJECTORY_SOLVERS = ("ipm", "clarabel", "highs", "linprog")
 STAGE2_TOLERANCE = 1e-8
 """Stage 2 keeps the stage-1 objective within this relative tolerance."""
+IPM_TOLERANCE = 1e-9
+"""Target tolerance of the banded IPM. Its normal equations floor near 1e-8 at T ~ 1e3, so it
+may stop short on its own test; the result is then certified from the forces against a valid
+dual bound at ``gap_tol`` (see :class:`_IPMBound`)."""
+STAGE2_PENALTY = 1e3
+"""Weight ``M`` of the stage-1 objective in the exact-penalty stage 2 (raised x100 if short)."""
 
 
 def _check_w(w) -> float:
@@ -225,11 +231,14 @@ def _explain_infeasible(problem, t, err) -> InfeasibleError:
 
 
 # ------------------------------------------------------------------ trajectory horizon
-def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str, tol: float):
+def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str, tol: float,
+                 penalty: float = STAGE2_PENALTY):
     """One stage of a trajectory LP -> ``(forces or None, dual bound [N], info)``.
 
     ``ipm`` solves the block-banded null-space form (:mod:`allocator.formulations.staged`);
     the general LP backends solve the sparse direct form (:mod:`allocator.formulations.direct`).
+    Stage 2 is the exact-penalty form ``min M S + mean_t V_t``; the returned bound is then on
+    ``sum_t V_t`` under ``V <= cap``: ``T (d - M cap)``.
     """
     t0 = time.perf_counter()
     if solver == "ipm":
@@ -241,22 +250,26 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
         )
 
         build = build_penalty_trajectory if kind == "penalty" else build_constrained_trajectory
-        slp = build(problem, param, stage=stage, cap=cap)
+        slp = build(problem, param, stage=stage, cap=cap, cap_penalty=penalty,
+                    stage2="weighted")
         tb = time.perf_counter() - t0
-        sol = solve_staged(slp, tol=min(tol, 1e-9))
+        sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE))
         info = {"iterations": sol.iterations, "status": sol.status,
                 "solve_time": sol.solve_time, "build_time": tb}
         if sol.status == "infeasible":
             return None, None, info
-        if sol.status != "optimal":
+        if not np.isfinite(sol.y).all():
             raise NotOptimalError("ipm", f"stage {stage} stopped with status {sol.status!r} "
-                                  f"after {sol.iterations} iterations (gap {sol.gap:.2e})",
+                                  f"after {sol.iterations} iterations and no usable iterate",
                                   sol.status)
-        return staged_forces(problem, slp, sol.y), float(sol.dual_objective), info
+        F = staged_forces(problem, slp, sol.y)
+        # the bound is computed by the caller (it needs a feasible value for the box)
+        info["bound"] = _IPMBound(problem, slp, sol, stage, penalty, cap)
+        return F, None, info
     from .backends import solve_lp
     from .formulations.direct import build_direct_trajectory, direct_forces
 
-    lp = build_direct_trajectory(problem, kind, param, stage=stage, cap=cap)
+    lp = build_direct_trajectory(problem, kind, param, stage=stage, cap=cap, penalty=penalty)
     tb = time.perf_counter() - t0
     raw = solve_lp(lp, solver, tol=min(tol, 1e-9))
     info = {"iterations": raw.iterations, "status": raw.native_status,
@@ -269,6 +282,8 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
     F, glob = direct_forces(lp, raw.x)
     info["global"] = glob
     dual = None if raw.dual_objective is None else raw.dual_objective * lp.objective_scale
+    if dual is not None and stage == 2:
+        dual -= problem.n_samples * penalty * cap
     return F, dual, info
 
 
@@ -286,11 +301,22 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     if F1 is None:
         raise _trajectory_infeasible(problem, kind, param)
     V1 = float(values(F1).max())
+    if "bound" in info1:
+        dual1 = info1.pop("bound")(V1)
+    if dual1 is None:
+        raise NotOptimalError(solver, "stage 1: the backend returned no dual bound")
     cap = V1 * (1.0 + STAGE2_TOLERANCE)
-    F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol)
-    if F is None:
-        raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's forces "
-                              "satisfy it", info2["status"])
+    for penalty in (STAGE2_PENALTY, 100 * STAGE2_PENALTY):
+        F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol, penalty)
+        if F is None:
+            raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's "
+                                  "forces satisfy it", info2["status"])
+        if "bound" in info2:
+            dual2 = info2.pop("bound")(V1)
+        if values(F).max() <= cap * (1 + gap_tol):
+            break
+        _log.info("stage 2 let V rise above the stage-1 cap: penalty %g too small", penalty)
+    info2["penalty"] = penalty
     verify(problem, F, solver, gap_tol)
     V_t = values(F)
     V = float(V_t.max())
@@ -312,6 +338,34 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     build_time = info1["build_time"] + info2["build_time"]
     return Allocation(F, kind, solver, Status.OPTIMAL, w, "trajectory", V, cert, solve_time,
                       build_time, info)
+
+
+class _IPMBound:
+    """Valid lower bound from the banded IPM's multipliers.
+
+    Stage 1: the bound on ``max_t V_t`` (or ``H``); stage 2: on ``sum_t V_t`` under
+    ``V <= cap``. The larger of the weak-duality bound built from the multipliers
+    (:func:`~allocator.formulations.staged.trajectory_dual_bound`, valid whatever their
+    accuracy) and the IPM's own dual objective when its projection reached dual feasibility
+    (stage 2: ``T (d - M cap)``) is used; both are valid.
+    """
+
+    def __init__(self, problem, slp, sol, stage, penalty, cap):
+        self.args = (problem, slp, sol, stage, penalty, cap)
+
+    def __call__(self, V1: float) -> float | None:
+        from .formulations.staged import trajectory_dual_bound
+
+        problem, slp, sol, stage, penalty, cap = self.args
+        bounds = []
+        if sol.lam is not None and slp.legs is not None:
+            bounds.append(trajectory_dual_bound(problem, slp, sol.lam,
+                                                None if stage == 1 else cap))
+        if sol.certified:
+            d = float(sol.dual_objective)
+            bounds.append(d if stage == 1 else d - problem.n_samples * penalty * cap)
+        bounds = [b for b in bounds if np.isfinite(b)]
+        return max(bounds) if bounds else None
 
 
 def _trajectory_infeasible(problem, kind, param) -> InfeasibleError:

@@ -99,11 +99,15 @@ def test_penalty_two_stages(w: float, limits: bool):
     V1 = penalty_values(F1, w).max()
     assert rel(V1, sol1.objective) <= REL
     cap = V1 * (1 + 1e-8)
-    slp2 = build_penalty_trajectory(problem, w, stage=2, cap=cap)
+    slp2 = build_penalty_trajectory(problem, w, stage=2, cap=cap)  # weighted exact penalty
     sol2, F2 = solve_and_compare(problem, slp2)
     V2 = penalty_values(F2, w)
-    assert V2.max() <= cap * (1 + 1e-9)
-    assert rel(V2.sum(), sol2.objective) <= REL
+    assert V2.max() <= cap * (1 + 1e-7)
+    # the tie-break is optimal at the V it holds: HiGHS (simplex-exact) on the hard-cap stage 2
+    # at cap = V2.max() (which F2 satisfies) cannot find a smaller sum. (Compared at the
+    # stage-1 cap instead, sums differ by multiplier x 1e-8 ~ 1e-6: the cap is sensitive.)
+    hard = build_penalty_trajectory(problem, w, stage=2, cap=V2.max(), cap_penalty=None)
+    assert V2.sum() <= highs_objective(hard) * (1 + 1e-7)
     # stage 2 keeps the stage-1 optimum and cannot do worse on the sum than stage 1 did
     assert V2.sum() <= penalty_values(F1, w).sum() * (1 + 1e-9)
 
@@ -117,11 +121,14 @@ def test_constrained_two_stages(limits: bool):
     assert mutation(F1).max() <= K * (1 + 1e-7)
     H1 = peak_force(F1).max()
     assert rel(H1, sol1.objective) <= REL
-    slp2 = build_constrained_trajectory(problem, K, stage=2, cap=H1 * (1 + 1e-8))
+    cap = H1 * (1 + 1e-8)
+    slp2 = build_constrained_trajectory(problem, K, stage=2, cap=cap)
     sol2, F2 = solve_and_compare(problem, slp2)
     assert mutation(F2).max() <= K * (1 + 1e-7)
-    assert peak_force(F2).max() <= H1 * (1 + 1e-8) * (1 + 1e-9)
-    assert rel(peak_force(F2).sum(), sol2.objective) <= REL
+    H2 = peak_force(F2)
+    assert H2.max() <= cap * (1 + 1e-7)
+    hard = build_constrained_trajectory(problem, K, stage=2, cap=H2.max(), cap_penalty=None)
+    assert H2.sum() <= highs_objective(hard) * (1 + 1e-7)
 
 
 def per_sample_minmax(problem: AllocationProblem, t: int) -> float:

@@ -22,6 +22,7 @@ feasible (to rounding) by a final weighted projection, so it is a valid lower bo
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ __all__ = ["StagedSolution", "solve_staged"]
 log = logging.getLogger(__name__)
 
 _CHUNK = 2048  # samples per block of the vectorised products (bounds temporaries)
+DELTA = 1e-10  # default dual regularisation (see solve_staged)
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,11 @@ class StagedSolution:
     solve_time : float [s]
     primal_residual, dual_residual, gap : float
         Final relative primal/dual residuals and relative gap.
+    lam : (T, r) or None
+        Row multipliers (``>= 0``) of the best iterate, projected towards dual feasibility
+        (:math:`A^\top\\lambda + c \approx 0`) and clipped at zero: with a box on the
+        variables, :func:`allocator.formulations.staged.rigorous_dual_bound` turns them into a
+        valid lower bound whatever their residual.
     certified : bool
         Whether ``dual_objective`` comes from a multiplier projected to exact dual feasibility
         (to rounding; a valid lower bound). If the projection fails it is the raw LP dual
@@ -76,6 +83,7 @@ class StagedSolution:
     dual_residual: float = np.nan
     gap: float = np.nan
     certified: bool = False
+    lam: np.ndarray | None = None
 
     @property
     def relative_gap(self) -> float:
@@ -425,19 +433,29 @@ def _certified_dual(
         lam = lam - lam * op.apply(vy, vs)
         if lam.min() < 0:
             return -np.inf
+    # the projection is only a bound if it did reach dual feasibility (to rounding)
+    ry, rs = op.apply_t(lam)
+    res = max(float(np.max(np.abs(ry + c))), abs(rs + cg))
+    if not res <= 1e-12 * (1.0 + max(float(np.max(np.abs(c))), abs(cg))):
+        return -np.inf
     return -float(np.sum(e * lam))
 
 
 def _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine: int = 0, x0=None):
     """Newton direction for residuals ``rp``, ``(ry, rs)`` and complementarity ``rc``.
 
-    Solves ``A dz + dw = -rp``, ``A^T dl = -(ry, rs)``, ``W dl + Lam dw = -rc``.
+    Solves ``A dz + dw - delta dl = -rp``, ``A^T dl = -(ry, rs)``, ``W dl + Lam dw = -rc``
+    with ``D = Lam (W + delta Lam)^{-1}`` (dual regularisation ``delta``, see
+    :func:`solve_staged`): the dual and complementarity equations hold exactly (up to the
+    linear algebra), the primal one up to ``delta dl``, which the next iteration's exact
+    residual corrects. The regularisation bounds ``D`` by ``1 / delta`` and with it the
+    rounding floor ``eps max(D) |dz|`` of the normal equations.
     """
-    q = (rc - lam * rp) / w
+    q = D * (rc / lam - rp)
     qy, qs = op.apply_t(q)
     dy, ds = _normal_solve(op, D, fac, -ry + qy, -rs + qs, refine, x0)
-    dw = -rp - op.apply(dy, ds)
-    dl = (-rc - lam * dw) / w
+    dl = D * op.apply(dy, ds) - q
+    dw = (-rc - w * dl) / lam
     return dy, ds, dw, dl
 
 
@@ -477,12 +495,13 @@ def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine):
     return d, sigma
 
 
-def solve_staged(
+def _solve_once(
     slp: StagedLP,
     tol: float = 1e-9,
     max_iter: int = 100,
     n_correctors: int = 2,
     dual_tol: float = 1e-7,
+    delta: float = DELTA,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -501,6 +520,17 @@ def solve_staged(
         Tolerance on the relative dual residual. The normal equations limit its accuracy to
         about ``eps * max(D) * |dz|`` (``1e-8``--``1e-7`` on long trajectories), so it is looser
         than ``tol`` by default; the final ``dual_objective`` is certified separately.
+    delta : float
+        Dual regularisation of the Newton systems: ``D = lam / (w + delta lam)`` (scaled
+        units). Residuals are always evaluated exactly, so it changes the path, not the
+        answer; it keeps the normal equations accurate enough on long trajectories
+        (``0`` gives the plain Mehrotra method).
+
+    If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
+    that should vanish at the optimum (stage 2 with a soft cap, see
+    :func:`~allocator.formulations.staged.build_penalty_trajectory`); if it does not
+    (``s > 1e-9`` relative to the cap), the penalty ``c_glob`` is raised a hundredfold and
+    the LP re-solved (at most twice).
 
     Returns
     -------
@@ -517,6 +547,7 @@ def solve_staged(
     status, it = "max_iter", 0
     best: dict | None = None  # the iterate with the smallest max(gap, pres, dres)
     stall = 0
+    pres_hist: list[float] = []
     try:
         y, s, w, lam = _initial_point(op, e, c, cg)
         for it in range(max_iter + 1):
@@ -560,11 +591,16 @@ def solve_staged(
                 break
             if mu < 1e-18 * max(1.0, abs(pobj)):
                 break  # complementarity exhausted: further steps only amplify rounding
-            D = lam / w
+            # the regularisation leaves a primal error ~ delta |dl| per step: when the primal
+            # residual stops falling above the tolerance, weaken it
+            pres_hist.append(pres)
+            if len(pres_hist) > 2 and pres > tol and pres > 0.5 * pres_hist[-3]:
+                delta *= 0.01
+            D = lam / (w + delta * lam)
             fac = _Factor(*op.normal(D), op.has_s)
-            refine = 1 if (fac.delta > 1e-13 or gap < 1e-4) else 0
+            refine = 3
             d, sigma = _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine)
-            eta = max(0.9, 1.0 - 10 * mu)
+            eta = 0.99
             ap, ad = _steps(w, lam, d, eta)
             log.debug("    sigma %.2e  ap %.3f  ad %.3f", sigma, ap, ad)
             y, s, w = y + ap * d[0], s + ap * d[1], w + ap * d[2]
@@ -591,10 +627,36 @@ def solve_staged(
     if not certified:
         dual = -float(np.sum(e * best["lam"]))
         log.info("banded IPM: dual projection failed; dual objective is the raw LP dual value")
-    return _finish(slp, t0, status, it, best, dual, certified, c, cg)
+    return _finish(slp, t0, status, it, best, dual, certified, c, cg, best["lam"])
 
 
-def _finish(slp, t0, status, it, best, dual, certified, c=None, cg=0.0) -> StagedSolution:
+def solve_staged(
+    slp: StagedLP,
+    tol: float = 1e-9,
+    max_iter: int = 100,
+    n_correctors: int = 2,
+    dual_tol: float = 1e-7,
+    delta: float = DELTA,
+) -> StagedSolution:
+    t0 = time.perf_counter()
+    its = 0
+    for _ in range(3):
+        sol = _solve_once(slp, tol, max_iter, n_correctors, dual_tol, delta)
+        its += sol.iterations
+        cap = slp.meta.get("cap_scaled")
+        if not slp.meta.get("exact_penalty") or sol.status != "optimal" or cap is None:
+            break
+        if sol.s <= 1e-9 * max(abs(cap), 1.0):
+            break
+        log.info("banded IPM: exact-penalty slack %.3g > 0; raising the penalty", sol.s)
+        slp = dataclasses.replace(slp, c_glob=100.0 * slp.c_glob)
+    return dataclasses.replace(sol, iterations=its, solve_time=time.perf_counter() - t0)
+
+
+solve_staged.__doc__ = _solve_once.__doc__
+
+
+def _finish(slp, t0, status, it, best, dual, certified, c=None, cg=0.0, lam=None) -> StagedSolution:
     sc = slp.objective_scale
     elapsed = time.perf_counter() - t0
     if best is None:
@@ -621,6 +683,7 @@ def _finish(slp, t0, status, it, best, dual, certified, c=None, cg=0.0) -> Stage
         dual_residual=best["dres"],
         gap=best["gap"],
         certified=certified,
+        lam=lam,
     )
 
 

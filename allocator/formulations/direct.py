@@ -12,11 +12,13 @@ scalar ``s``. Rows (``k`` = leg):
 plus the problem's bounds (variable bounds on ``tau``) and per-leg mutation bounds (rows).
 
 * penalty, stage 1: :math:`\min s` s.t. :math:`h_t + v_t \le s`.
-* penalty, stage 2: exact-penalty form of "keep :math:`V_t \le` cap":
-  :math:`\min \frac1T\sum_t (h_t + v_t) + M s` s.t. :math:`h_t + v_t - s \le \mathrm{cap}`,
-  :math:`s \ge 0`. A hard cap at the stage-1 optimum leaves an interior of relative thickness
-  1e-8, on which interior-point solvers stall; with ``M`` above the cap's multiplier the
-  optimum has ``s = 0`` (checked by the caller).
+* penalty, stage 2: exact-penalty form of "keep :math:`V \le V^*` and minimise the sum":
+  :math:`\min M s + \frac1T\sum_t (h_t + v_t)` s.t. the stage-1 rows (:math:`h_t + v_t \le s`,
+  ``s`` free). For ``M`` above the multiplier of the cap, every minimiser has :math:`s = V^*`
+  (LP exact-penalty theorem; the caller checks it and raises ``M`` if not). A hard cap at the
+  stage-1 optimum instead leaves an interior of relative thickness 1e-8 against which
+  interior-point solvers stall. A dual bound ``d`` of this LP bounds the sum under a cap by
+  ``T (d - M cap)`` (scaled units).
 * constrained: the same with :math:`H_t = h_t` and rows
   :math:`|\tau_{tk} - \tau_{t-1,k}| \le K`.
 
@@ -50,7 +52,8 @@ def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
         ``w`` (penalty) or ``K`` [N] (constrained).
     stage : {1, 2}
     cap : float [N]
-        Stage 2: the stage-1 value to hold (``V`` or ``H``).
+        Stage 2: the stage-1 value to hold (``V`` or ``H``); only recorded (the exact penalty
+        holds it), the caller checks the result against it.
     penalty : float
         ``M`` of the stage-2 exact penalty.
     """
@@ -110,11 +113,11 @@ def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
             fin = np.isfinite(mm)
             for sgn in (1.0, -1.0):
                 add([(cur[fin], sgn), (prev[fin], -sgn)], mm[fin])
-    # the coupling row  h_t (+ v_t) - s <= 0 (stage 1) or <= cap (stage 2)
+    # the coupling row  h_t (+ v_t) - s <= 0
     cols = [(ih + np.arange(T), 1.0), (np.full(T, isg), -1.0)]
     if has_v:
         cols.insert(1, (iv + np.arange(T), 1.0))
-    add(cols, np.zeros(T) if stage == 1 else np.full(T, cap / fs))
+    add(cols, np.zeros(T))
 
     A_ub = sp.coo_matrix((np.concatenate(V), (np.concatenate(I), np.concatenate(Jc))),
                          shape=(nrow, N)).tocsc()
@@ -138,7 +141,6 @@ def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
         if has_v:
             c[iv : iv + T] = 1.0 / T
         c[isg] = penalty
-        lb[isg] = 0.0
         obj_scale = fs * T
     layout = {"kind": kind, "stage": stage, "T": T, "n": n, "w": w, "K": K, "cap": cap,
               "force_scale": fs, "global": isg, "penalty": penalty if stage == 2 else None}

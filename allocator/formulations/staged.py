@@ -34,6 +34,8 @@ __all__ = [
 ]
 
 _PAD_RHS = 1.0  # right-hand side of an all-zero padding row (always satisfied)
+CAP_PENALTY = 1000.0
+"""Default exact-penalty weight of the stage-2 cap slack (per unit of the mean objective)."""
 
 
 @dataclass(frozen=True)
@@ -299,6 +301,32 @@ def _mutation_bound(problem: AllocationProblem, K: float | None, fs: float):
     return bound
 
 
+def _soft_cap_rows(
+    rows: _Rows, G: np.ndarray, a: float, cap_scaled: float, p: int, M: float
+) -> None:
+    r"""Stage-2 cap as an exact penalty: ``a V_t - a sigma <= a cap`` and ``-M sigma <= 0``.
+
+    ``G`` (T, 1, p) holds ``a V_t``; ``sigma`` is the LP's global scalar. The sign row is
+    scaled by ``M`` so that its multiplier is O(1).
+    """
+    T = G.shape[0]
+    rows.add(G, np.full((T, 1), a * cap_scaled), g=np.full((T, 1), -a))
+    Gs = np.zeros((T, 1, p))
+    gs = np.zeros((T, 1))
+    gs[0, 0] = -M
+    es = np.full((T, 1), _PAD_RHS)
+    es[0, 0] = 0.0
+    rows.add(Gs, es, g=gs)
+
+
+def _stage2_form(stage: int, stage2: str, cap_penalty: float | None) -> str | None:
+    if stage == 1:
+        return None
+    if stage2 not in ("weighted", "soft", "hard"):
+        raise ValueError(f"stage2 must be 'weighted', 'soft' or 'hard', got {stage2!r}")
+    return "hard" if cap_penalty is None else stage2
+
+
 def _check_stage(stage: int, cap: float | None) -> None:
     if stage not in (1, 2):
         raise ValueError(f"stage must be 1 or 2, got {stage}")
@@ -307,7 +335,12 @@ def _check_stage(stage: int, cap: float | None) -> None:
 
 
 def build_penalty_trajectory(
-    problem: AllocationProblem, w: float, stage: int = 1, cap: float | None = None
+    problem: AllocationProblem,
+    w: float,
+    stage: int = 1,
+    cap: float | None = None,
+    cap_penalty: float | None = CAP_PENALTY,
+    stage2: str = "weighted",
 ) -> StagedLP:
     r"""Penalty form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.
 
@@ -315,6 +348,27 @@ def build_penalty_trajectory(
     :math:`-u_t \le \tau_{tk} - \tau_{t-1,k} \le u_t` (``t >= 1``), :math:`h_t + w u_t \le S`.
     Stage 2: :math:`\min \sum_t (h_t + w u_t)` s.t. the same rows with ``S`` replaced by
     ``cap``. Problem limits (``lower``, ``upper``, ``max_mutation``) are added as rows.
+
+    The stage-2 cap is imposed as an *exact penalty* (unless ``cap_penalty is None``): a
+    global slack :math:`\sigma \ge 0` (the LP's ``s``) with rows
+    :math:`h_t + w u_t - \sigma \le cap` and objective
+    :math:`\frac1T \sum_t (h_t + w u_t) + M \sigma`, ``M = cap_penalty`` (per unit of the
+    mean). A hard cap ``cap = V1 (1 + 1e-8)`` leaves a feasible set of relative thickness
+    ``1e-8`` around the stage-1 optimum, which strangles an interior-point method; with the
+    penalty the set has an interior and, once ``M`` exceeds the cap's multiplier,
+    :math:`\sigma = 0` at the optimum (the solver checks and raises ``M`` if not), so the
+    optimum is the same. Its dual bound is a valid lower bound on the hard-cap stage 2.
+
+    ``stage2="weighted"`` (the default) goes one step further and drops the cap: stage 2
+    keeps the stage-1 rows, ``S`` free, and minimises :math:`M S + \frac1T\sum_t V_t`. By the
+    exact-penalty theorem for linear programs, once ``M`` exceeds the multiplier of the cap in
+    the hard-cap stage 2, every minimiser has ``S = S*`` and minimises :math:`\sum_t V_t` on the
+    stage-1 optimal face; unlike a cap at ``S*(1 + 1e-8)`` (hard, or soft with
+    :math:`\sigma \ge 0`) the optimum is not pinned against a sliver of the feasible set, so an
+    interior-point method converges as fast as in stage 1 (measured: 20-26 iterations against
+    30-100 without convergence on the paper's 2 x 2 case). The caller checks ``S`` against the
+    stage-1 value and raises ``M`` if needed; a dual bound ``d`` of this LP bounds the hard-cap
+    stage 2 by ``T (d - M cap)`` (scaled units).
 
     Parameters
     ----------
@@ -324,12 +378,18 @@ def build_penalty_trajectory(
     stage : {1, 2}
     cap : float [N]
         Stage 2 only: the bound on every ``V_t`` (e.g. stage-1 ``V`` times ``1 + 1e-8``).
+    cap_penalty : float or None
+        Stage 2 only: ``M`` (weight of ``S`` for ``"weighted"``, of the cap slack for
+        ``"soft"``); ``None`` means a hard cap.
+    stage2 : {"weighted", "soft", "hard"}
+        Stage-2 form (see above); ``cap_penalty=None`` forces ``"hard"``.
 
     Returns
     -------
     StagedLP
-        ``y_t = (x_t, h_t[, u_t])`` in scaled units; stage 1 has the global ``s = S``.
-        The objective is ``S`` [N] (stage 1) or ``sum_t V_t`` [N] (stage 2) after
+        ``y_t = (x_t, h_t[, u_t])`` in scaled units; stage 1 has the global ``s = S``,
+        stage 2 ``s = sigma`` (scaled force units; ``~0`` at the optimum). The objective is
+        ``S`` [N] (stage 1) or ``sum_t V_t (+ T M sigma)`` [N] (stage 2) after
         multiplication by ``objective_scale``.
     """
     if not np.isfinite(w) or w < 0:
@@ -361,36 +421,55 @@ def build_penalty_trajectory(
     if has_u:
         G[:, 0, u_col] = a * w
     c = np.zeros((T, p))
+    form = _stage2_form(stage, stage2, cap_penalty)
     if stage == 1:
         rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
         c_glob, obj_scale = 1.0, fs
     else:
-        rows.add(G, np.full((T, 1), a * cap / fs))
         c[:, h_col] = 1.0 / T
         if has_u:
             c[:, u_col] = w / T
         c_glob, obj_scale = None, fs * T
+        if form == "hard":
+            rows.add(G, np.full((T, 1), a * cap / fs))
+        elif form == "soft":
+            _soft_cap_rows(rows, G, a, cap / fs, p, cap_penalty)
+            c_glob = float(cap_penalty)
+        else:
+            rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
+            c_glob = float(cap_penalty)
     G, F, g, e, legs = rows.stack(C1)
     meta = {
+        "stage2": form,
         "kind": "penalty",
         "stage": stage,
         "w": float(w),
         "cap": cap,
         "h_col": h_col,
         "u_col": u_col,
+        "exact_penalty": form == "soft",
+        "cap_scaled": None if cap is None else cap / fs,
     }
     return StagedLP(G, F, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
 
 
 def build_constrained_trajectory(
-    problem: AllocationProblem, K: float, stage: int = 1, cap: float | None = None
+    problem: AllocationProblem,
+    K: float,
+    stage: int = 1,
+    cap: float | None = None,
+    cap_penalty: float | None = CAP_PENALTY,
+    stage2: str = "weighted",
 ) -> StagedLP:
     r"""Mutation-constrained form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.
 
     Stage 1: :math:`\min S` s.t. :math:`-h_t \le \tau_{tk} \le h_t`, :math:`h_t \le S`,
     :math:`|\tau_{tk} - \tau_{t-1,k}| \le K` (``t >= 1``; combined with
     ``problem.max_mutation`` by the minimum). Stage 2: :math:`\min \sum_t h_t` with
-    :math:`h_t \le` ``cap``.
+    :math:`h_t \le` ``cap``, imposed as an exact penalty like in
+    :func:`build_penalty_trajectory` (rows :math:`h_t - \sigma \le cap`, objective
+    :math:`\frac1T\sum_t h_t + M\sigma`, :math:`\sigma \ge 0`) unless ``cap_penalty`` is
+    ``None``.
 
     Parameters
     ----------
@@ -400,11 +479,14 @@ def build_constrained_trajectory(
     stage : {1, 2}
     cap : float [N]
         Stage 2 only: the bound on every ``H_t``.
+    cap_penalty : float or None
+        Stage 2 only: exact-penalty weight of the cap slack (``None``: hard cap).
 
     Returns
     -------
     StagedLP
-        ``y_t = (x_t, h_t)`` in scaled units; stage 1 has the global ``s = S = H``.
+        ``y_t = (x_t, h_t)`` in scaled units; stage 1 has the global ``s = S = H``, stage 2
+        ``s = sigma``.
     """
     if not K > 0:
         raise ValueError(f"K must be > 0, got {K}")
@@ -421,21 +503,32 @@ def build_constrained_trajectory(
     G = np.zeros((T, 1, p))
     G[:, 0, h_col] = 1.0
     c = np.zeros((T, p))
+    form = _stage2_form(stage, stage2, cap_penalty)
     if stage == 1:
         rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
         c_glob, obj_scale = 1.0, fs
     else:
-        rows.add(G, np.full((T, 1), cap / fs))
         c[:, h_col] = 1.0 / T
         c_glob, obj_scale = None, fs * T
+        if form == "hard":
+            rows.add(G, np.full((T, 1), cap / fs))
+        elif form == "soft":
+            _soft_cap_rows(rows, G, 1.0, cap / fs, p, cap_penalty)
+            c_glob = float(cap_penalty)
+        else:
+            rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
+            c_glob = float(cap_penalty)
     G, F, g, e, legs = rows.stack(C1)
     meta = {
+        "stage2": form,
         "kind": "constrained",
         "stage": stage,
         "K": float(K),
         "cap": cap,
         "h_col": h_col,
         "u_col": None,
+        "exact_penalty": form == "soft",
+        "cap_scaled": None if cap is None else cap / fs,
     }
     return StagedLP(G, F, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
 
@@ -448,3 +541,93 @@ def staged_forces(problem: AllocationProblem, slp: StagedLP, y: np.ndarray) -> n
     y = np.asarray(y, dtype=float)
     x = y[:, : slp.n_null]
     return problem.least_norm + slp.force_scale * np.einsum("tnm,tm->tn", problem.null_basis, x)
+
+
+def trajectory_dual_bound(problem: AllocationProblem, slp: StagedLP, lam: np.ndarray,
+                          cap: float | None = None) -> float:
+    r"""A valid lower bound [N] built from (any) row multipliers by weak duality.
+
+    Collect the multipliers into signed per-leg weights: ``A_t`` on the forces
+    :math:`\tau_t` (peak-force and bound rows) and ``B_t`` on the differences
+    :math:`\Delta\tau_t` (mutation rows), then project ``A_t`` so that
+    :math:`\nu_t = A_t + B_t - B_{t+1} \in \operatorname{range} J_t^\top`
+    (:math:`A_t \leftarrow A_t - C_{1,t} C_{1,t}^\top \nu_t`). Summation by parts gives, for
+    every force history satisfying the dynamics,
+
+    .. math::
+        \sum_t A_t\cdot\tau_t + B_t\cdot\Delta\tau_t = \sum_t \nu_t \cdot \tau_t
+        = \sum_t \nu_t \cdot C_{2,t} =: \kappa ,
+
+    a constant, while :math:`|A_t\cdot\tau_t| \le \|A_t\|_1 H_t` and
+    :math:`|B_t\cdot\Delta\tau_t| \le \|B_t\|_1 U_t`. Hence, with
+    :math:`\gamma_t = \max(\|A_t\|_1, \|B_t\|_1 / w)`:
+
+    * penalty, stage 1: :math:`V \ge |\kappa| / \sum_t \gamma_t`;
+    * constrained (:math:`U_t \le K`), stage 1:
+      :math:`H \ge (|\kappa| - \sum_t \|B_t\|_{1,K}) / \sum_t \|A_t\|_1`;
+    * stage 2 (``cap`` given): the least :math:`\sum_t V_t` (or :math:`\sum_t H_t`) with
+      :math:`\sum_t \gamma_t V_t \ge |\kappa|` and :math:`0 \le V_t \le` cap (a fractional
+      knapsack, solved greedily).
+
+    The bound holds whatever the multipliers (it ignores force bounds, which can only raise
+    the optimum); good multipliers make it tight. Costs :math:`O(T n m)`.
+    """
+    legs = slp.legs
+    if legs is None:
+        raise ValueError("the StagedLP carries no leg structure")
+    lam = np.maximum(np.asarray(lam, dtype=float), 0.0)
+    T, r = lam.shape
+    n = problem.n_forces
+    fs = slp.force_scale
+    leg = np.asarray(legs.leg)
+    rows = np.flatnonzero(leg >= 0)
+    la = lam[:, rows] * legs.a[:, rows]
+    is_diff = np.any(legs.b[:, rows] != 0, axis=0)
+    A = np.zeros((T, n))
+    B = np.zeros((T, n))
+    for sel, target in ((~is_diff, A), (is_diff, B)):
+        cols = leg[rows[sel]]
+        vals = la[:, sel]
+        for j in range(cols.size):  # rows per leg are few: a loop over row kinds, not samples
+            target[:, cols[j]] += vals[:, j]
+    B[0] = 0.0
+    kind = slp.meta.get("kind")
+    w = float(slp.meta.get("w") or 0.0)
+    if kind == "penalty" and w == 0.0:
+        B[:] = 0.0
+    C1 = problem.null_basis
+    c2 = problem.least_norm / fs
+    nu = A + B
+    nu[:-1] -= B[1:]
+    A = A - np.einsum("tnm,tm->tn", C1, np.einsum("tnm,tn->tm", C1, nu))
+    kappa = float(np.sum(A * c2))
+    kappa += float(np.sum(B[1:] * (c2[1:] - c2[:-1])))
+    kappa = abs(kappa)
+    a1 = np.abs(A).sum(axis=1)
+    if kind == "penalty":
+        gamma = np.maximum(a1, np.abs(B).sum(axis=1) / w) if w > 0 else a1
+        budget = kappa
+    else:
+        K = float(slp.meta["K"])
+        lim = np.full((T, n), K / fs if np.isfinite(K) else np.inf)
+        if problem.max_mutation is not None:
+            lim = np.minimum(lim, problem.max_mutation / fs)
+        with np.errstate(invalid="ignore"):
+            used = np.where(B[1:] != 0, np.abs(B[1:]) * lim[1:], 0.0)
+        budget = kappa - float(used.sum())
+        gamma = a1
+    if cap is None:
+        total = float(gamma.sum())
+        return budget / total * fs if total > 0 else -np.inf
+    # stage 2: least sum of V_t in [0, cap] with sum gamma_t V_t >= budget
+    if budget <= 0:
+        return 0.0
+    capn = cap / fs
+    order = np.argsort(-gamma)
+    g = gamma[order]
+    filled = np.cumsum(g * capn)
+    k = int(np.searchsorted(filled, budget))
+    if k >= g.size:
+        return np.inf  # infeasible: cannot happen for a feasible cap
+    prev = filled[k - 1] if k > 0 else 0.0
+    return (k * capn + (budget - prev) / g[k]) * fs if g[k] > 0 else np.inf
