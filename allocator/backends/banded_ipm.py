@@ -23,6 +23,7 @@ feasible (to rounding) by a final weighted projection, so it is a valid lower bo
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from dataclasses import dataclass
@@ -301,14 +302,22 @@ def _banded(Md: np.ndarray, Mo: np.ndarray) -> np.ndarray:
     is Fortran-ordered (what LAPACK takes without a copy).
     """
     T, p, _ = Md.shape
-    Q = np.zeros((T, 2 * p, p))
+    Q = np.empty((T, 2 * p, p))
     Q[:, :p] = Md
     Q[:-1, p:] = Mo[1:]
-    abf = np.zeros((T, p, 2 * p))  # abf[t, b, i] = ab[i, t p + b]
-    for i in range(2 * p):
-        d = np.diagonal(Q, offset=-i, axis1=1, axis2=2)
-        abf[:, : d.shape[1], i] = d
+    Q[-1, p:] = 0.0
+    src, dst = _band_index(p)
+    abf = np.zeros((T, p * 2 * p))  # abf[t, b, i] = ab[i, t p + b]
+    abf[:, dst] = Q.reshape(T, -1)[:, src]
     return abf.reshape(T * p, 2 * p).T
+
+
+@functools.lru_cache(maxsize=8)
+def _band_index(p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gather indices for :func:`_banded`: ``Q[t, b + i, b] -> abf[t, b, i]``."""
+    b, i = np.meshgrid(np.arange(p), np.arange(2 * p), indexing="ij")
+    ok = b + i < 2 * p
+    return ((b + i) * p + b)[ok], (b * 2 * p + i)[ok]
 
 
 class _NumericalError(RuntimeError):
@@ -502,6 +511,7 @@ def _solve_once(
     n_correctors: int = 2,
     dual_tol: float = 1e-7,
     delta: float = DELTA,
+    refine: int = 3,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -598,7 +608,6 @@ def _solve_once(
                 delta *= 0.01
             D = lam / (w + delta * lam)
             fac = _Factor(*op.normal(D), op.has_s)
-            refine = 3
             d, sigma = _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine)
             eta = 0.99
             ap, ad = _steps(w, lam, d, eta)
@@ -637,11 +646,12 @@ def solve_staged(
     n_correctors: int = 2,
     dual_tol: float = 1e-7,
     delta: float = DELTA,
+    refine: int = 3,
 ) -> StagedSolution:
     t0 = time.perf_counter()
     its = 0
     for _ in range(3):
-        sol = _solve_once(slp, tol, max_iter, n_correctors, dual_tol, delta)
+        sol = _solve_once(slp, tol, max_iter, n_correctors, dual_tol, delta, refine)
         its += sol.iterations
         cap = slp.meta.get("cap_scaled")
         if not slp.meta.get("exact_penalty") or sol.status != "optimal" or cap is None:
