@@ -160,14 +160,15 @@ def _timed(func, *args, **kwargs):
 
 
 def _trajectory(problem, notes: list, deadline: float | None = None, **kw):
-    """Trajectory-horizon allocation: banded IPM, then Clarabel, then HiGHS if those fail.
+    """Trajectory-horizon allocation: banded IPM, then HiGHS (1x2 only) if it fails.
 
-    Raises the last error if every solver fails (or time is up); ``InfeasibleError`` at once.
+    Every answer is certified at the library's gap tolerance (1e-7); raises the last error if
+    every solver fails (or time is up); ``InfeasibleError`` at once.
     """
     from allocator import NotOptimalError, SolverError, allocate
 
     last = None
-    chain = [("ipm", 1e-7), ("clarabel", 1e-5)]
+    chain = [("ipm", 1e-7)]
     if problem.J.shape[0] * problem.J.shape[2] <= 12 * 628:  # HiGHS takes minutes beyond 1x2
         chain.append(("highs", 1e-7))
     for solver, tol in chain:
