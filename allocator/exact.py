@@ -212,7 +212,7 @@ def _step(problem: AllocationProblem, w: float, solver, gap_tol, method) -> Allo
                        f"{solver} multipliers, per sample (gap = worst sample)")
     return Allocation(F, method, solver, Status.OPTIMAL, w, "step", float(V_t.max()), cert,
                       elapsed, 0.0, {"iterations": iters, "sample_gaps": gaps,
-                                     "sample_bounds": bounds})
+                                     "sample_bounds": bounds, "fallbacks": alloc.fallbacks})
 
 
 def _explain_infeasible(problem, t, err) -> InfeasibleError:

@@ -98,6 +98,8 @@ class StepAllocator:
         self._model = None
         self._prev: np.ndarray | None = None
         self.samples = 0
+        self.fallbacks = 0
+        """Samples DAQP could not solve (even cold) and HiGHS solved instead."""
 
     def reset(self) -> None:
         """Forget the previous forces (the next sample is a first sample)."""
@@ -172,31 +174,43 @@ class StepAllocator:
         return self._solve_clarabel(lp)
 
     def _solve_daqp(self, lp: SampleLP):
-        import daqp
-
         nz = lp.n + 2
         bu = np.concatenate([lp.zhi, lp.hi])
         bl = np.concatenate([lp.zlo, lp.lo])
-        if self._model is None:
-            self._model = daqp.Model()
-            self._model.settings = {"eps_prox": 1e-2, "eta_prox": 1e-12, "primal_tol": 1e-10,
-                                    "dual_tol": 1e-12, "iter_limit": 10000}
-            sense = np.zeros(bu.size, dtype=np.int32)
-            sense[nz : nz + 6] = 5
-            flag, _ = self._model.setup(np.zeros((nz, nz)), lp.c, lp.A, bu, bl, sense)
-            if flag < 0:
-                raise SolverError("daqp", f"setup failed (exit flag {flag})", flag)
-        else:
+        warm = self._model is not None
+        if warm:
             flag = self._model.update(A=lp.A, bupper=bu, blower=bl)
             if flag < 0:
                 raise SolverError("daqp", f"update failed (exit flag {flag})", flag)
+        else:
+            self._setup_daqp(lp, bu, bl)
         x, _, flag, info = self._model.solve()
+        if flag < 1 and flag != -1 and warm:
+            # warm start from a far active set can cycle (exit flag -2): start cold once
+            self._setup_daqp(lp, bu, bl)
+            x, _, flag, info = self._model.solve()
         if flag == -1:
             raise self._infeasible("DAQP exit flag -1")
         if flag < 1:
-            raise SolverError("daqp", f"sample {self.samples}: exit flag {flag}", flag)
+            # DAQP could not solve this sample: HiGHS does it (slower), the model is reset
+            self._model = None
+            self.fallbacks += 1
+            return self._solve_highs(lp)
         lam = np.asarray(info["lam"])
         return np.asarray(x), lam[:nz], lam[nz:], int(info["iterations"])
+
+    def _setup_daqp(self, lp: SampleLP, bu, bl) -> None:
+        import daqp
+
+        nz = lp.n + 2
+        self._model = daqp.Model()
+        self._model.settings = {"eps_prox": 1e-2, "eta_prox": 1e-12, "primal_tol": 1e-10,
+                                "dual_tol": 1e-12, "iter_limit": 10000}
+        sense = np.zeros(bu.size, dtype=np.int32)
+        sense[nz : nz + 6] = 5
+        flag, _ = self._model.setup(np.zeros((nz, nz)), lp.c, lp.A, bu, bl, sense)
+        if flag < 0:
+            raise SolverError("daqp", f"setup failed (exit flag {flag})", flag)
 
     def _split_rows(self, lp: SampleLP):
         """Rows as A_eq z = b_eq and A_ub z <= b_ub (finite sides only)."""

@@ -142,3 +142,23 @@ def test_trajectory_beats_step_and_stage2_keeps_V():
     assert traj.V <= traj.info["stage1"]["V"] * (1 + 2e-8)
     V_t = peak_force(traj.forces) + w * mutation(traj.forces)
     assert traj.info["stage2"]["sum_V"] == pytest.approx(V_t.sum(), rel=1e-12)
+
+
+def test_step_allocator_recovers_when_daqp_cycles():
+    """A warm DAQP failure (exit flag -2, cycling) is retried cold and gives the same forces."""
+    prob = random_problem(T=6, n=12, seed=8)
+    ref = allocate(prob, "penalty", w=50.0, horizon="step").forces
+    alloc = StepAllocator(12, w=50.0, force_scale=prob.force_scale)
+    alloc.step(prob.J[0], prob.b[0])
+
+    class Cycling:
+        def update(self, **_):
+            return 0
+
+        def solve(self):
+            return None, None, -2, {}
+
+    alloc._model = Cycling()
+    r = alloc.step(prob.J[1], prob.b[1])
+    np.testing.assert_allclose(r.forces, ref[1], atol=1e-9 * prob.force_scale)
+    assert alloc.fallbacks == 0
