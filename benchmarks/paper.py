@@ -67,6 +67,11 @@ METHOD_LABELS = {
 }
 
 
+GROWTH_GAP_TOL = 1e-4
+"""Certified gap accepted for the trajectory rows of the growth study (library default 1e-7):
+the banded IPM's normal equations lose accuracy as T grows, the table shows the gap reached."""
+
+
 @dataclass(frozen=True)
 class BenchmarkConfig:
     """What a run covers; :meth:`full` is ``mcpm bench paper``, :meth:`quick` the smoke test."""
@@ -82,8 +87,8 @@ class BenchmarkConfig:
     growth_T_layout: str = "2x2"
     growth_T: tuple = (628, 10_000, 100_000)
     growth_layouts: tuple = ("1x2", "2x2", "3x3", "4x4", "6x6")
-    growth_budget_s: float = 200.0
-    growth_case_timeout_s: float = 90.0
+    growth_budget_s: float = 260.0
+    growth_case_timeout_s: float = 150.0
     perf_w: float = 500.0
 
     @classmethod
@@ -246,7 +251,7 @@ def _growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
 
     base = _maxrss_mb()
     prob, t_build = _timed(load_problem, layout, T)
-    kw = {"solver": "ipm"} if horizon == "trajectory" else {}
+    kw = {"solver": "ipm", "gap_tol": GROWTH_GAP_TOL} if horizon == "trajectory" else {}
     a, t_solve = _timed(allocate, prob, "penalty", w=w, horizon=horizon, **kw)
     return {"layout": layout, "T": T, "horizon": horizon, "n": prob.J.shape[2],
             "build_s": t_build, "solve_s": t_solve, "peak_rss_delta_mb": _maxrss_mb() - base,
@@ -749,7 +754,10 @@ def _growth_md(summary: dict) -> str:
     out += [f"Penalty allocation, w = {g['w']:g}; horizon step (DAQP per sample) and trajectory "
             "(banded IPM, both stages). Trajectory T > 628: the paper trajectory resampled "
             "(`paper_trajectory().resample(T)`). Time: build = resampling + inverse dynamics + "
-            "problem; solve = `allocate` wall clock.", f"Memory: {g['memory']}.",
+            "problem; solve = `allocate` wall clock. Trajectory rows accept a certified gap up "
+            f"to {GROWTH_GAP_TOL:g} (the library default is 1e-7; the gap column shows what was "
+            "certified: the banded IPM's normal equations lose accuracy as T grows).",
+            f"Memory: {g['memory']}.",
             f"Budget: {g['budget_s']:g} s for the whole study, {g['case_timeout_s']:g} s per "
             "case; a case whose extrapolated time exceeds what is left is not run and its "
             "estimate (from the largest measured case: time ~ T n^2 step, ~ T (n-4)^3 "
