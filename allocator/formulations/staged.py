@@ -319,6 +319,26 @@ def _soft_cap_rows(
     rows.add(Gs, es, g=gs)
 
 
+def _coupling_rows(rows: _Rows, G: np.ndarray, a: float, form: str | None, cap, M, fs: float):
+    """The rows that tie ``a V_t`` (``G``, (T, 1, p)) to the global scalar or to the cap.
+
+    ``form`` is ``None`` (stage 1: ``a V_t <= a S``), ``"weighted"`` (the same rows, ``S`` weighed
+    by ``M``), ``"soft"`` or ``"hard"`` (see the builders). Returns ``(c_glob, objective_scale)``.
+    """
+    T = G.shape[0]
+    if form is None:
+        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
+        return 1.0, fs
+    if form == "hard":
+        rows.add(G, np.full((T, 1), a * cap / fs))
+        return None, fs * T
+    if form == "soft":
+        _soft_cap_rows(rows, G, a, cap / fs, G.shape[2], M)
+    else:
+        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
+    return float(M), fs * T
+
+
 def _stage2_form(stage: int, stage2: str, cap_penalty: float | None) -> str | None:
     if stage == 1:
         return None
@@ -422,22 +442,11 @@ def build_penalty_trajectory(
         G[:, 0, u_col] = a * w
     c = np.zeros((T, p))
     form = _stage2_form(stage, stage2, cap_penalty)
-    if stage == 1:
-        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
-        c_glob, obj_scale = 1.0, fs
-    else:
+    if stage == 2:
         c[:, h_col] = 1.0 / T
         if has_u:
             c[:, u_col] = w / T
-        c_glob, obj_scale = None, fs * T
-        if form == "hard":
-            rows.add(G, np.full((T, 1), a * cap / fs))
-        elif form == "soft":
-            _soft_cap_rows(rows, G, a, cap / fs, p, cap_penalty)
-            c_glob = float(cap_penalty)
-        else:
-            rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
-            c_glob = float(cap_penalty)
+    c_glob, obj_scale = _coupling_rows(rows, G, a, form, cap, cap_penalty, fs)
     G, F, g, e, legs = rows.stack(C1)
     meta = {
         "stage2": form,
@@ -504,20 +513,9 @@ def build_constrained_trajectory(
     G[:, 0, h_col] = 1.0
     c = np.zeros((T, p))
     form = _stage2_form(stage, stage2, cap_penalty)
-    if stage == 1:
-        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
-        c_glob, obj_scale = 1.0, fs
-    else:
+    if stage == 2:
         c[:, h_col] = 1.0 / T
-        c_glob, obj_scale = None, fs * T
-        if form == "hard":
-            rows.add(G, np.full((T, 1), cap / fs))
-        elif form == "soft":
-            _soft_cap_rows(rows, G, 1.0, cap / fs, p, cap_penalty)
-            c_glob = float(cap_penalty)
-        else:
-            rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
-            c_glob = float(cap_penalty)
+    c_glob, obj_scale = _coupling_rows(rows, G, 1.0, form, cap, cap_penalty, fs)
     G, F, g, e, legs = rows.stack(C1)
     meta = {
         "stage2": form,
