@@ -48,6 +48,9 @@ IPM_TOLERANCE = 1e-9
 """Target tolerance of the banded IPM. Its normal equations floor near 1e-8 at T ~ 1e3, so it
 may stop short on its own test; the result is then certified from the forces against a valid
 dual bound at ``gap_tol`` (see :class:`_IPMBound`)."""
+IPM_RETRY_DELTAS = (None, 1e-8, 1e-12)
+"""Dual regularisations of the banded IPM tried in turn until stage 1 is certified (``None``:
+its default). The IPM's end game is sensitive to it; each retry costs one stage-1 solve."""
 STAGE2_PENALTY = 1e3
 """Weight ``M`` of the stage-1 objective in the exact-penalty stage 2 (raised x100 if short)."""
 
@@ -232,7 +235,7 @@ def _explain_infeasible(problem, t, err) -> InfeasibleError:
 
 # ------------------------------------------------------------------ trajectory horizon
 def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str, tol: float,
-                 penalty: float = STAGE2_PENALTY):
+                 penalty: float = STAGE2_PENALTY, delta: float | None = None):
     """One stage of a trajectory LP -> ``(forces or None, dual bound [N], info)``.
 
     ``ipm`` solves the block-banded null-space form (:mod:`allocator.formulations.staged`);
@@ -253,7 +256,8 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
         slp = build(problem, param, stage=stage, cap=cap, cap_penalty=penalty,
                     stage2="weighted")
         tb = time.perf_counter() - t0
-        sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE))
+        kw = {} if delta is None else {"delta": delta}
+        sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), **kw)
         info = {"iterations": sol.iterations, "status": sol.status,
                 "solve_time": sol.solve_time, "build_time": tb}
         if sol.status == "infeasible":
@@ -297,17 +301,33 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     def values(F):
         return peak_force(F) + w * mutation(F)
 
-    F1, dual1, info1 = _solve_stage(problem, kind, param, 1, None, solver, gap_tol)
-    if F1 is None:
-        raise _trajectory_infeasible(problem, kind, param)
-    V1 = float(values(F1).max())
-    if "bound" in info1:
-        dual1 = info1.pop("bound")(V1)
+    best = None
+    spent = [0.0, 0.0]  # solve and build time of every stage-1 attempt
+    for delta in IPM_RETRY_DELTAS if solver == "ipm" else (None,):
+        F1, dual1, info1 = _solve_stage(problem, kind, param, 1, None, solver, gap_tol,
+                                        delta=delta)
+        spent[0] += info1["solve_time"]
+        spent[1] += info1["build_time"]
+        if F1 is None:
+            raise _trajectory_infeasible(problem, kind, param)
+        V1 = float(values(F1).max())
+        if "bound" in info1:
+            dual1 = info1.pop("bound")(V1)
+        gap = (V1 - dual1) / max(abs(V1), 1.0) if dual1 is not None else np.inf
+        if best is None or gap < best[0]:
+            best = (gap, F1, dual1, info1, V1, delta)
+        if gap <= gap_tol:
+            break
+        _log.info("stage 1 not certified (gap %.2e) with IPM regularisation %s: retrying",
+                  gap, delta)
+    _, F1, dual1, info1, V1, delta = best
+    info1.update(delta=delta, solve_time=spent[0], build_time=spent[1])
     if dual1 is None:
         raise NotOptimalError(solver, "stage 1: the backend returned no dual bound")
     cap = V1 * (1.0 + STAGE2_TOLERANCE)
     for penalty in (STAGE2_PENALTY, 100 * STAGE2_PENALTY):
-        F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol, penalty)
+        F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol, penalty,
+                                       delta)
         if F is None:
             raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's "
                                   "forces satisfy it", info2["status"])
