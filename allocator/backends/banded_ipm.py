@@ -297,27 +297,22 @@ def _operator(slp: StagedLP) -> _Op:
 def _banded(Md: np.ndarray, Mo: np.ndarray) -> np.ndarray:
     """Lower banded storage ``ab[i, j] = M[j + i, j]`` (``i < 2p``) of the block-tridiagonal M.
 
-    Column ``j = t p + b`` holds block column ``t`` of ``[Md_t; Mo_(t+1)]`` from row ``b`` on,
-    so diagonal ``i`` of ``ab`` is the ``-i``-th diagonal of that ``2p x p`` stack. The result
-    is Fortran-ordered (what LAPACK takes without a copy).
+    Column ``j = t p + b`` holds block column ``t`` of ``Q_t = [Md_t; Mo_(t+1); 0]`` from row
+    ``b`` on: ``ab[i, t p + b] = Q_t[b + i, b]``, read through one strided view of the stacked
+    ``Q`` (the zero third block covers ``b + i >= 2p``, outside the block tridiagonal). The
+    result is Fortran-ordered (what LAPACK takes without a copy).
     """
     T, p, _ = Md.shape
-    Q = np.empty((T, 2 * p, p))
+    Q = np.empty((T, 3 * p, p))
     Q[:, :p] = Md
-    Q[:-1, p:] = Mo[1:]
-    Q[-1, p:] = 0.0
-    src, dst = _band_index(p)
-    abf = np.zeros((T, p * 2 * p))  # abf[t, b, i] = ab[i, t p + b]
-    abf[:, dst] = Q.reshape(T, -1)[:, src]
-    return abf.reshape(T * p, 2 * p).T
-
-
-@functools.lru_cache(maxsize=8)
-def _band_index(p: int) -> tuple[np.ndarray, np.ndarray]:
-    """Gather indices for :func:`_banded`: ``Q[t, b + i, b] -> abf[t, b, i]``."""
-    b, i = np.meshgrid(np.arange(p), np.arange(2 * p), indexing="ij")
-    ok = b + i < 2 * p
-    return ((b + i) * p + b)[ok], (b * 2 * p + i)[ok]
+    Q[:-1, p : 2 * p] = Mo[1:]
+    Q[-1, p : 2 * p] = 0.0
+    Q[:, 2 * p :] = 0.0
+    it = Q.itemsize
+    view = np.lib.stride_tricks.as_strided(
+        Q, shape=(T, p, 2 * p), strides=(3 * p * p * it, (p + 1) * it, p * it), writeable=False
+    )
+    return np.ascontiguousarray(view).reshape(T * p, 2 * p).T  # [t, b, i] -> ab[i, t p + b]
 
 
 class _NumericalError(RuntimeError):
