@@ -23,7 +23,6 @@ feasible (to rounding) by a final weighted projection, so it is a valid lower bo
 from __future__ import annotations
 
 import dataclasses
-import functools
 import logging
 import time
 from dataclasses import dataclass
