@@ -41,6 +41,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from _mujoco_oracle import build, evaluate  # noqa: E402
+from _reference import rot
 
 from dynamics import RigidBody, inverse_dynamics, paper_model, sinusoidal_trajectory  # noqa: E402
 
@@ -59,13 +60,6 @@ PAPER = dict(
 )
 C1 = np.array([4 / 5, -1 / 5, 4 / 105, -1 / 280])
 
-
-def rot(phi):
-    x, y, z = phi
-    Rx = np.array([[1, 0, 0], [0, np.cos(x), -np.sin(x)], [0, np.sin(x), np.cos(x)]])
-    Ry = np.array([[np.cos(y), 0, np.sin(y)], [0, 1, 0], [-np.sin(y), 0, np.cos(y)]])
-    Rz = np.array([[np.cos(z), -np.sin(z), 0], [np.sin(z), np.cos(z), 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
 
 
 def fd1(f, t, h):

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from _reference import rot
 
 from dynamics import RigidBody, inverse_dynamics, paper_model, sinusoidal_trajectory
 
@@ -30,13 +31,6 @@ C2_0 = -205 / 72
 C2 = np.array([8 / 5, -1 / 5, 8 / 315, -1 / 560])
 H = 1e-3
 
-
-def rot(phi):
-    x, y, z = phi
-    Rx = np.array([[1, 0, 0], [0, np.cos(x), -np.sin(x)], [0, np.sin(x), np.cos(x)]])
-    Ry = np.array([[np.cos(y), 0, np.sin(y)], [0, 1, 0], [-np.sin(y), 0, np.cos(y)]])
-    Rz = np.array([[np.cos(z), -np.sin(z), 0], [np.sin(z), np.cos(z), 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
 
 
 def pose(t):
