@@ -31,6 +31,7 @@ import time
 import numpy as np
 
 from .errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
+from .formulations.staged import CAP_PENALTY
 from .metrics import mutation, peak_force
 from .problem import AllocationProblem
 from .result import Allocation, Certificate, Status
@@ -51,7 +52,7 @@ dual bound at ``gap_tol`` (see :class:`_IPMBound`)."""
 IPM_RETRY_DELTAS = (None, 1e-8, 1e-12)
 """Dual regularisations of the banded IPM tried in turn until stage 1 is certified (``None``:
 its default). The IPM's end game is sensitive to it; each retry costs one stage-1 solve."""
-STAGE2_PENALTY = 1e3
+STAGE2_PENALTY = CAP_PENALTY
 """Weight ``M`` of the stage-1 objective in the exact-penalty stage 2 (raised x100 if short)."""
 
 

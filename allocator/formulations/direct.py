@@ -32,16 +32,14 @@ import numpy as np
 import scipy.sparse as sp
 
 from .program import LinearProgram
+from .staged import CAP_PENALTY
 
-__all__ = ["build_direct_trajectory", "direct_forces", "STAGE2_PENALTY"]
-
-STAGE2_PENALTY = 1e3
-"""``M`` of the stage-2 exact penalty (objective units: mean V over samples, scaled)."""
+__all__ = ["build_direct_trajectory", "direct_forces"]
 
 
 def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
                             cap: float | None = None,
-                            penalty: float = STAGE2_PENALTY) -> LinearProgram:
+                            penalty: float = CAP_PENALTY) -> LinearProgram:
     """Build the direct-form LP.
 
     Parameters

@@ -35,7 +35,8 @@ __all__ = [
 
 _PAD_RHS = 1.0  # right-hand side of an all-zero padding row (always satisfied)
 CAP_PENALTY = 1000.0
-"""Default exact-penalty weight of the stage-2 cap slack (per unit of the mean objective)."""
+"""Default stage-2 exact-penalty weight ``M`` (of ``S`` in the weighted form, of the cap slack in
+the soft form), per unit of the mean objective."""
 
 
 @dataclass(frozen=True)

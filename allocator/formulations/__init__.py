@@ -1,0 +1,34 @@
+"""Formulations: each turns an :class:`~allocator.problem.AllocationProblem` into a plain,
+inspectable program that any backend can solve.
+
+* :mod:`.sample` -- the one-sample penalty LP of the step horizon (dense).
+* :mod:`.staged` -- whole-trajectory LPs in block-banded form (null-space coordinates).
+* :mod:`.direct` -- the same LPs in sparse direct form, for general LP backends.
+* :mod:`.family` -- the cvxpy family (LP, SOCP, QP) behind every method.
+* :mod:`.feasibility` -- least violation of the force bounds, per sample.
+"""
+
+from .direct import build_direct_trajectory, direct_forces
+from .program import LinearProgram
+from .sample import SampleLP
+from .staged import (
+    CAP_PENALTY,
+    StagedLP,
+    build_constrained_trajectory,
+    build_penalty_trajectory,
+    staged_forces,
+    trajectory_dual_bound,
+)
+
+__all__ = [
+    "CAP_PENALTY",
+    "LinearProgram",
+    "SampleLP",
+    "StagedLP",
+    "build_constrained_trajectory",
+    "build_direct_trajectory",
+    "build_penalty_trajectory",
+    "direct_forces",
+    "staged_forces",
+    "trajectory_dual_bound",
+]
