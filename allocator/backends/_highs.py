@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 
 import numpy as np
@@ -14,6 +16,22 @@ try:
     import highspy
 except ImportError:  # pragma: no cover
     highspy = None
+
+
+def _new_highs():
+    """A ``highspy.Highs`` instance without the banner its constructor prints on stdout
+    (file descriptor 1 is pointed at ``os.devnull`` for the construction only)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        h = highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+    return h
 
 
 def solve_highs(lp, tol: float = 1e-9, method: str = "ipm") -> RawSolution:
@@ -32,7 +50,7 @@ def solve_highs(lp, tol: float = 1e-9, method: str = "ipm") -> RawSolution:
         lo.append(np.full(A_ub.shape[0], -np.inf))
         hi.append(b_ub)
     A = sp.vstack(rows, format="csc") if rows else sp.csc_matrix((0, N))
-    h = highspy.Highs()
+    h = _new_highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("solver", method)
     h.setOptionValue("primal_feasibility_tolerance", max(tol, 1e-10))
