@@ -33,17 +33,15 @@ Measured (mujoco 4.0.1; fast trajectory: 1.1-1.9 Hz, 10-15 mm, 0.04-0.05 rad, le
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
 
 from _mujoco_oracle import build, evaluate  # noqa: E402
-from _reference import rot
+from _reference import axisymmetric, rot
 
-from dynamics import RigidBody, inverse_dynamics, paper_model, sinusoidal_trajectory  # noqa: E402
+from dynamics import inverse_dynamics, paper_model, sinusoidal_trajectory  # noqa: E402
 
 HOME = np.array([0.0, 0.0, 0.7776, 0.0, 0.0, 0.0])
 FAST = dict(
@@ -85,16 +83,6 @@ def platform_state(spec, t):
     return q[:3], R_of(t), qd[:3], omega_of(t), qdd[:3], fd1(omega_of, t, h)  # p R v w a al
 
 
-def axisymmetric(model):
-    leg = model.module.leg
-
-    def sym(body):
-        I = np.diag(body.inertia)
-        m = 0.5 * (I[0] + I[1])
-        return RigidBody(body.name, body.mass, inertia=np.diag([m, m, 0.0]))
-
-    leg = replace(leg, cylinder=sym(leg.cylinder), piston=sym(leg.piston))
-    return replace(model, module=replace(model.module, leg=leg))
 
 
 def run(model, spec, ts, axial_floor=1e-10):

@@ -33,6 +33,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _reference import axisymmetric
 
 from dynamics import RigidBody, inverse_dynamics, paper_model, sinusoidal_trajectory
 
@@ -136,16 +137,6 @@ def energy(model, t):
     return KE + PE, KE
 
 
-def axisymmetric(model):
-    leg = model.module.leg
-
-    def sym(body):
-        I = np.diag(body.inertia)
-        m = 0.5 * (I[0] + I[1])
-        return RigidBody(body.name, body.mass, inertia=np.diag([m, m, 0.0]))
-
-    leg = replace(leg, cylinder=sym(leg.cylinder), piston=sym(leg.piston))
-    return replace(model, module=replace(model.module, leg=leg))
 
 
 def balance(model, ts):

@@ -633,19 +633,11 @@ def _solve_once(
     return _finish(slp, t0, status, it, best, dual, certified, c, cg, best["lam"])
 
 
-def solve_staged(
-    slp: StagedLP,
-    tol: float = 1e-9,
-    max_iter: int = 100,
-    n_correctors: int = 2,
-    dual_tol: float = 1e-7,
-    delta: float = DELTA,
-    refine: int = 3,
-) -> StagedSolution:
+def solve_staged(slp: StagedLP, **options) -> StagedSolution:
     t0 = time.perf_counter()
     its = 0
     for _ in range(3):
-        sol = _solve_once(slp, tol, max_iter, n_correctors, dual_tol, delta, refine)
+        sol = _solve_once(slp, **options)
         its += sol.iterations
         cap = slp.meta.get("cap_scaled")
         if not slp.meta.get("exact_penalty") or sol.status != "optimal" or cap is None:
