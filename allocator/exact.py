@@ -220,16 +220,7 @@ def _step(problem: AllocationProblem, w: float, solver, gap_tol, method) -> Allo
 
 
 def _explain_infeasible(problem, t, err) -> InfeasibleError:
-    if problem.has_bounds:
-        from .formulations.feasibility import least_bound_violation
-
-        viol = least_bound_violation(problem)
-        bad = np.flatnonzero(viol > 1e-7 * problem.force_scale)
-        if bad.size:
-            t0 = int(bad[0])
-            return InfeasibleError(f"force bounds infeasible: first at sample {t0}, least "
-                                   f"violation {viol[t0]:.6g} N", sample=t0,
-                                   violation=float(viol[t0]))
+    problem.check_bounds()  # raises with the first infeasible sample if the bounds alone fail
     return InfeasibleError(f"sample {t}: infeasible given the forces chosen at sample {t - 1} "
                            f"and the mutation bound ({err})", sample=t)
 

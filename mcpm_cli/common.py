@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from allocator import AllocationError, AllocationProblem, InfeasibleError, InvalidProblemError
+from allocator import AllocationProblem, InfeasibleError, InvalidProblemError
 from dynamics import (
     DynamicsError,
     inverse_dynamics,
@@ -83,5 +83,3 @@ def leg_array(text: str | None, n: int, name: str):
         raise UsageError(f"--{name}: expected 1 or {n} values, got {vals.size}")
     return vals[0] if vals.size == 1 else vals
 
-
-_ = AllocationError  # re-exported for subcommands
