@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -54,6 +55,10 @@ IPM_RETRY_DELTAS = (None, 1e-8, 1e-12)
 its default). The IPM's end game is sensitive to it; each retry costs one stage-1 solve."""
 STAGE2_PENALTY = CAP_PENALTY
 """Weight ``M`` of the stage-1 objective in the exact-penalty stage 2 (raised x100 if short)."""
+PARALLEL_STAGES = True
+"""With the banded IPM, solve the weighted stage 2 (``min M S + mean_t V_t``, which does not need
+the stage-1 value) in a second thread while stage 1 runs. Its compiled kernels release the GIL,
+so on two cores the stages overlap; the result is the same as in sequence."""
 
 
 def _check_w(w) -> float:
@@ -260,7 +265,7 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
                                   sol.status)
         F = staged_forces(problem, slp, sol.y)
         # the bound is computed by the caller (it needs a feasible value for the box)
-        info["bound"] = _IPMBound(problem, slp, sol, stage, penalty, cap)
+        info["bound"] = _IPMBound(problem, slp, sol, stage, penalty)
         return F, None, info
     from .backends import solve_lp
     from .formulations.direct import build_direct_trajectory, direct_forces
@@ -293,6 +298,68 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     def values(F):
         return peak_force(F) + w * mutation(F)
 
+    t_start = time.perf_counter()
+    pool = pending = None
+    if solver == "ipm" and PARALLEL_STAGES:
+        # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
+        pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
+        pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
+                              STAGE2_PENALTY)
+    first = None
+    try:
+        F1, dual1, info1, V1, delta = _stage_one(problem, kind, param, solver, gap_tol, values)
+        if pending is not None:
+            try:
+                first = pending.result()
+            except NotOptimalError as err:  # retried below in sequence, with stage 1's delta
+                _log.info("stage 2 (in parallel) failed: %s; retrying", err)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    cap = V1 * (1.0 + STAGE2_TOLERANCE)
+    for penalty in (STAGE2_PENALTY, 100 * STAGE2_PENALTY):
+        if first is not None and penalty == STAGE2_PENALTY:
+            F, dual2, info2 = first
+        else:
+            F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol,
+                                           penalty, delta)
+        if F is None:
+            raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's "
+                                  "forces satisfy it", info2["status"])
+        if "bound" in info2:
+            dual2 = info2.pop("bound")(V1, cap)
+        if values(F).max() <= cap * (1 + gap_tol):
+            break
+        _log.info("stage 2 let V rise above the stage-1 cap: penalty %g too small", penalty)
+    info2["penalty"] = penalty
+    verify(problem, F, solver, gap_tol)
+    V_t = values(F)
+    V = float(V_t.max())
+    if V > cap * (1 + gap_tol):
+        raise NotOptimalError(solver, f"stage 2 broke the stage-1 cap: {V:.10g} > {cap:.10g}")
+    gap1 = (V - dual1) / max(abs(V), 1.0)
+    sum_V = float(V_t.sum())
+    gap2 = (sum_V - dual2) / max(abs(sum_V), 1.0) if dual2 is not None else float("nan")
+    _log.info("%s trajectory (%s): V=%.6f bound=%.6f gap=%.2e; stage 2 sum=%.6f gap=%.2e",
+              kind, solver, V, dual1, gap1, sum_V, gap2)
+    if not gap1 <= gap_tol:
+        raise NotOptimalError(solver, f"relative gap {gap1:.2e} exceeds {gap_tol:g} (V = "
+                              f"{V:.10g} N, dual bound {dual1:.10g} N)")
+    cert = Certificate(V, float(dual1), max(float(gap1), 0.0), f"{solver} dual (stage 1)")
+    info = {"stage1": {"V": V1, "bound": dual1, **info1},
+            "stage2": {"sum_V": sum_V, "bound": dual2, "gap": gap2, **info2},
+            "max_mutation": param if kind == "constrained" else None}
+    build_time = info1["build_time"] + info2["build_time"]
+    # wall clock of both stages (they may overlap), builds and retries included
+    solve_time = time.perf_counter() - t_start
+    info["parallel_stages"] = pending is not None
+    return Allocation(F, kind, solver, Status.OPTIMAL, w, "trajectory", V, cert, solve_time,
+                      build_time, info)
+
+
+def _stage_one(problem, kind, param, solver, gap_tol, values):
+    """Stage 1, retried with the IPM regularisations of ``IPM_RETRY_DELTAS`` until it is
+    certified at ``gap_tol``: ``(forces, bound [N], info, V1 [N], delta)``."""
     best = None
     spent = [0.0, 0.0]  # solve and build time of every stage-1 attempt
     for delta in IPM_RETRY_DELTAS if solver == "ipm" else (None,):
@@ -316,40 +383,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     info1.update(delta=delta, solve_time=spent[0], build_time=spent[1])
     if dual1 is None:
         raise NotOptimalError(solver, "stage 1: the backend returned no dual bound")
-    cap = V1 * (1.0 + STAGE2_TOLERANCE)
-    for penalty in (STAGE2_PENALTY, 100 * STAGE2_PENALTY):
-        F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol, penalty,
-                                       delta)
-        if F is None:
-            raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's "
-                                  "forces satisfy it", info2["status"])
-        if "bound" in info2:
-            dual2 = info2.pop("bound")(V1)
-        if values(F).max() <= cap * (1 + gap_tol):
-            break
-        _log.info("stage 2 let V rise above the stage-1 cap: penalty %g too small", penalty)
-    info2["penalty"] = penalty
-    verify(problem, F, solver, gap_tol)
-    V_t = values(F)
-    V = float(V_t.max())
-    if V > cap * (1 + gap_tol):
-        raise NotOptimalError(solver, f"stage 2 broke the stage-1 cap: {V:.10g} > {cap:.10g}")
-    gap1 = (V - dual1) / max(abs(V), 1.0)
-    sum_V = float(V_t.sum())
-    gap2 = (sum_V - dual2) / max(abs(sum_V), 1.0) if dual2 is not None else float("nan")
-    _log.info("%s trajectory (%s): V=%.6f bound=%.6f gap=%.2e; stage 2 sum=%.6f gap=%.2e",
-              kind, solver, V, dual1, gap1, sum_V, gap2)
-    if not gap1 <= gap_tol:
-        raise NotOptimalError(solver, f"relative gap {gap1:.2e} exceeds {gap_tol:g} (V = "
-                              f"{V:.10g} N, dual bound {dual1:.10g} N)")
-    cert = Certificate(V, float(dual1), max(float(gap1), 0.0), f"{solver} dual (stage 1)")
-    info = {"stage1": {"V": V1, "bound": dual1, **info1},
-            "stage2": {"sum_V": sum_V, "bound": dual2, "gap": gap2, **info2},
-            "max_mutation": param if kind == "constrained" else None}
-    solve_time = info1["solve_time"] + info2["solve_time"]
-    build_time = info1["build_time"] + info2["build_time"]
-    return Allocation(F, kind, solver, Status.OPTIMAL, w, "trajectory", V, cert, solve_time,
-                      build_time, info)
+    return F1, dual1, info1, V1, delta
 
 
 class _IPMBound:
@@ -362,13 +396,13 @@ class _IPMBound:
     (stage 2: ``T (d - M cap)``) is used; both are valid.
     """
 
-    def __init__(self, problem, slp, sol, stage, penalty, cap):
-        self.args = (problem, slp, sol, stage, penalty, cap)
+    def __init__(self, problem, slp, sol, stage, penalty):
+        self.args = (problem, slp, sol, stage, penalty)
 
-    def __call__(self, V1: float) -> float | None:
+    def __call__(self, V1: float, cap: float | None = None) -> float | None:
         from .formulations.staged import trajectory_dual_bound
 
-        problem, slp, sol, stage, penalty, cap = self.args
+        problem, slp, sol, stage, penalty = self.args
         bounds = []
         if sol.lam is not None and slp.legs is not None:
             bounds.append(trajectory_dual_bound(problem, slp, sol.lam,

@@ -216,3 +216,78 @@ def test_infeasible_mutation_bound_is_reported():
 def highs_status(slp: StagedLP) -> int:
     lp = slp.to_linear_program()
     return linprog(lp.c, A_ub=lp.A_ub, b_ub=lp.b_ub, bounds=(None, None), method="highs").status
+
+
+needs_numba = pytest.mark.skipif(banded_ipm.LegKernelOperator is None, reason="numba missing")
+
+
+@needs_numba
+def test_compiled_kernels_match_dense_operator():
+    """numba products, normal blocks and block-Cholesky solves against the dense operator."""
+    problem = make_problem(25, 12, seed=14, limits=True)
+    rng = np.random.default_rng(2)
+    slp = build_penalty_trajectory(problem, 80.0)
+    m = slp.n_null
+    F = slp.F.copy()
+    F[1:, :5, m:] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
+    cons = build_constrained_trajectory(problem, 30.0, stage=2, cap=1e4)
+    for lp in (slp, dataclasses.replace(slp, F=F), cons):
+        dense, fast = banded_ipm._DenseOperator(lp), banded_ipm._operator(lp, "numba")
+        assert fast.kind == "numba"
+        y = rng.standard_normal((lp.n_samples, lp.n_vars))
+        lam = rng.random(lp.e.shape)
+        np.testing.assert_allclose(fast.apply(y, 0.7), dense.apply(y, 0.7), atol=1e-12)
+        for u, v in zip(fast.apply_t(lam), dense.apply_t(lam), strict=True):
+            np.testing.assert_allclose(u, v, atol=1e-12)
+        Md, Mo, k, kappa = dense.normal(lam)
+        fMd, fMo, fk, fkappa = fast.normal(lam)
+        low = np.tril(np.ones(Md.shape[1:], dtype=bool))
+        np.testing.assert_allclose(fMd[:, low], Md[:, low], atol=1e-11)
+        np.testing.assert_allclose(fMo[1:], Mo[1:], atol=1e-11)
+        np.testing.assert_allclose(fk, k, atol=1e-11)
+        assert fkappa == pytest.approx(kappa, abs=1e-11)
+        # the factor solves A^T D A dz = r: check the residual through the products
+        fac = fast.factor(lam)
+        ry = rng.standard_normal(y.shape)
+        dy, ds = fac.solve(ry, 0.3)
+        My, Ms = dense.apply_t(lam * dense.apply(dy, ds))
+        scale = np.abs(ry).max()
+        assert np.abs(My - ry).max() <= 1e-8 * scale
+        if lp.has_global:
+            assert abs(Ms - 0.3) <= 1e-8 * max(scale, 1.0)
+
+
+@needs_numba
+@pytest.mark.parametrize("kind", ["penalty", "constrained"])
+def test_compiled_and_numpy_kernels_reach_the_same_optimum(kind):
+    problem = make_problem(40, 12, seed=15, limits=True)
+    if kind == "penalty":
+        slp = build_penalty_trajectory(problem, 200.0)
+    else:
+        slp = build_constrained_trajectory(problem, 400.0)
+    a = solve_staged(slp, kernels="numba")
+    b = solve_staged(slp, kernels="numpy")
+    assert a.status == b.status == "optimal"
+    assert rel(a.objective, b.objective) <= REL
+    assert rel(a.objective, highs_objective(slp)) <= REL
+
+
+def test_unknown_kernels_rejected():
+    slp = build_penalty_trajectory(make_problem(5, 8, seed=1), 10.0)
+    with pytest.raises(ValueError, match="kernels"):
+        solve_staged(slp, kernels="fortran")
+
+
+def test_parallel_stages_equal_sequential(monkeypatch):
+    """Stage 2 solved in a second thread gives the same certified answer as in sequence."""
+    from allocator import allocate, exact
+
+    problem = make_problem(60, 12, seed=16, limits=True)
+    monkeypatch.setattr(exact, "PARALLEL_STAGES", True)
+    a = allocate(problem, "penalty", w=300.0, horizon="trajectory")
+    monkeypatch.setattr(exact, "PARALLEL_STAGES", False)
+    b = allocate(problem, "penalty", w=300.0, horizon="trajectory")
+    assert a.info["parallel_stages"] and not b.info["parallel_stages"]
+    assert a.certificate.gap <= 1e-7 and b.certificate.gap <= 1e-7
+    assert rel(a.objective, b.objective) <= 1e-9
+    np.testing.assert_allclose(a.forces, b.forces, atol=1e-6 * problem.force_scale)

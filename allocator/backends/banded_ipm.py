@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import time
 from dataclasses import dataclass
 
@@ -284,12 +285,73 @@ def _legsum(X: np.ndarray, sel: np.ndarray) -> np.ndarray:
     return (X.transpose(0, 2, 1).reshape(T * q, r) @ sel).reshape(T, q, -1)
 
 
-_Op = _DenseOperator | _LegOperator
+def _factor(self, D: np.ndarray, reg: float = 1e-13) -> _Factor:
+    """Regularised factor of ``A^T D A`` (see :class:`_Factor`)."""
+    return _Factor(*self.normal(D), self.has_s, reg)
 
 
-def _operator(slp: StagedLP) -> _Op:
-    """The structured operator when the LP carries a leg-structure hint, else the dense one."""
-    return _LegOperator(slp) if slp.legs is not None else _DenseOperator(slp)
+_DenseOperator.factor = _factor
+_LegOperator.factor = _factor
+_DenseOperator.kind = "numpy-dense"
+_LegOperator.kind = "numpy"
+
+
+def _np_step_lengths(w, dw, lam, dl) -> tuple[float, float]:
+    return _step(w, dw), _step(lam, dl)
+
+
+def _np_direction_rhs(D, rc, lam, rp):
+    return D * (rc / lam - rp)
+
+
+def _np_direction_duals(D, Adz, q, rc, w, lam):
+    dl = D * Adz - q
+    return dl, (-rc - w * dl) / lam
+
+
+try:  # compiled kernels (optional: numba)
+    from ._ipm_kernels import (
+        KernelNumericalError,
+        LegKernelOperator,
+        direction_duals,
+        direction_rhs,
+        step_lengths,
+    )
+except ImportError:  # pragma: no cover - exercised only without numba
+    LegKernelOperator = None
+    step_lengths = _np_step_lengths
+    direction_rhs = _np_direction_rhs
+    direction_duals = _np_direction_duals
+
+    class KernelNumericalError(RuntimeError):
+        pass
+
+
+_Op = _DenseOperator | _LegOperator  # or LegKernelOperator (same interface)
+
+KERNELS = ("auto", "numba", "numpy")
+"""Kernel choices of :func:`solve_staged` (``"auto"``: numba if installed, unless the
+environment variable ``MCPM_IPM_KERNELS=numpy``)."""
+
+
+def _operator(slp: StagedLP, kernels: str = "auto"):
+    """The structured operator when the LP carries a leg-structure hint, else the dense one.
+
+    With a leg structure, ``kernels`` picks the compiled (numba) or the numpy implementation.
+    """
+    if kernels not in KERNELS:
+        raise ValueError(f"kernels must be one of {KERNELS}, got {kernels!r}")
+    if slp.legs is None:
+        return _DenseOperator(slp)
+    if kernels == "auto":
+        kernels = os.environ.get("MCPM_IPM_KERNELS", "numba")
+    if kernels == "numba":
+        if LegKernelOperator is None:
+            if os.environ.get("MCPM_IPM_KERNELS") == "numba":
+                raise ImportError("MCPM_IPM_KERNELS=numba but numba is not installed")
+            return _LegOperator(slp)
+        return LegKernelOperator(slp)
+    return _LegOperator(slp)
 
 
 # --------------------------------------------------------------------------- factorisation
@@ -316,6 +378,9 @@ def _banded(Md: np.ndarray, Mo: np.ndarray) -> np.ndarray:
 
 class _NumericalError(RuntimeError):
     pass
+
+
+_NUMERICAL_ERRORS = (_NumericalError, KernelNumericalError)
 
 
 class _Factor:
@@ -398,7 +463,7 @@ def _step(v: np.ndarray, dv: np.ndarray) -> float:
 def _initial_point(op: _Op, e: np.ndarray, c: np.ndarray, cg: float):
     """Mehrotra's starting point from least-squares estimates (normal matrix with D = 1)."""
     ones = np.ones_like(e)
-    fac = _Factor(*op.normal(ones), op.has_s)
+    fac = op.factor(ones)
     ry, rs = op.apply_t(e)
     y, s = _normal_solve(op, ones, fac, ry, rs)
     w = e - op.apply(y, s)
@@ -429,9 +494,9 @@ def _certified_dual(
         ry, rs = op.apply_t(lam)
         ry, rs = ry + c, rs + cg
         try:
-            fac = _Factor(*op.normal(lam), op.has_s, reg=1e-14)
+            fac = op.factor(lam, reg=1e-14)
             vy, vs = _normal_solve(op, lam, fac, ry, rs, refine=2)
-        except _NumericalError:
+        except _NUMERICAL_ERRORS:
             return -np.inf
         lam = lam - lam * op.apply(vy, vs)
         if lam.min() < 0:
@@ -454,16 +519,17 @@ def _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine: int = 0, x0=None):
     residual corrects. The regularisation bounds ``D`` by ``1 / delta`` and with it the
     rounding floor ``eps max(D) |dz|`` of the normal equations.
     """
-    q = D * (rc / lam - rp)
+    fast = op.kind == "numba"
+    q = (direction_rhs if fast else _np_direction_rhs)(D, rc, lam, rp)
     qy, qs = op.apply_t(q)
     dy, ds = _normal_solve(op, D, fac, -ry + qy, -rs + qs, refine, x0)
-    dl = D * op.apply(dy, ds) - q
-    dw = (-rc - w * dl) / lam
+    dl, dw = (direction_duals if fast else _np_direction_duals)(D, op.apply(dy, ds), q, rc, w, lam)
     return dy, ds, dw, dl
 
 
 def _steps(w, lam, d, eta: float = 1.0) -> tuple[float, float]:
-    return min(1.0, eta * _step(w, d[2])), min(1.0, eta * _step(lam, d[3]))
+    ap, ad = step_lengths(w, d[2], lam, d[3])
+    return min(1.0, eta * ap), min(1.0, eta * ad)
 
 
 def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine):
@@ -505,7 +571,10 @@ def _solve_once(
     n_correctors: int = 2,
     dual_tol: float = 1e-7,
     delta: float = DELTA,
-    refine: int = 3,
+    refine: int = 1,
+    kernels: str = "auto",
+    refine_gap: float = 1e-3,
+    step_fraction: float = 0.99,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -542,7 +611,7 @@ def _solve_once(
         Objectives in N (times ``slp.objective_scale``).
     """
     t0 = time.perf_counter()
-    op = _operator(slp)
+    op = _operator(slp, kernels)
     e = np.ascontiguousarray(slp.e, dtype=float)
     c = np.ascontiguousarray(slp.c, dtype=float)
     cg = float(slp.c_glob) if slp.has_global else 0.0
@@ -601,9 +670,10 @@ def _solve_once(
             if len(pres_hist) > 2 and pres > tol and pres > 0.5 * pres_hist[-3]:
                 delta *= 0.01
             D = lam / (w + delta * lam)
-            fac = _Factor(*op.normal(D), op.has_s)
-            d, sigma = _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine)
-            eta = 0.99
+            fac = op.factor(D)
+            nref = refine if gap < refine_gap or pres > 1e-6 else 0
+            d, sigma = _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, nref)
+            eta = step_fraction
             ap, ad = _steps(w, lam, d, eta)
             log.debug("    sigma %.2e  ap %.3f  ad %.3f", sigma, ap, ad)
             y, s, w = y + ap * d[0], s + ap * d[1], w + ap * d[2]
@@ -612,7 +682,7 @@ def _solve_once(
                 raise _NumericalError("non-finite iterate")
             w = np.maximum(w, 1e-300)
             lam = np.maximum(lam, 1e-300)
-    except _NumericalError as err:
+    except _NUMERICAL_ERRORS as err:
         log.warning("banded IPM: %s at iteration %d", err, it)
         status = "numerical_error"
     if status in ("infeasible", "unbounded") or best is None:

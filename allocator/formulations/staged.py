@@ -348,9 +348,11 @@ def _stage2_form(stage: int, stage2: str, cap_penalty: float | None) -> str | No
     return "hard" if cap_penalty is None else stage2
 
 
-def _check_stage(stage: int, cap: float | None) -> None:
+def _check_stage(stage: int, cap: float | None, form: str | None = None) -> None:
     if stage not in (1, 2):
         raise ValueError(f"stage must be 1 or 2, got {stage}")
+    if stage == 2 and form == "weighted" and cap is None:
+        return  # the weighted form does not use the cap (it is only checked afterwards)
     if stage == 2 and (cap is None or not np.isfinite(cap)):
         raise ValueError("stage 2 needs a finite cap (the stage-1 optimum) [N]")
 
@@ -399,6 +401,8 @@ def build_penalty_trajectory(
     stage : {1, 2}
     cap : float [N]
         Stage 2 only: the bound on every ``V_t`` (e.g. stage-1 ``V`` times ``1 + 1e-8``).
+        Not used by the LP of the ``"weighted"`` form (may be ``None``): the caller checks
+        the solution against it.
     cap_penalty : float or None
         Stage 2 only: ``M`` (weight of ``S`` for ``"weighted"``, of the cap slack for
         ``"soft"``); ``None`` means a hard cap.
@@ -415,7 +419,7 @@ def build_penalty_trajectory(
     """
     if not np.isfinite(w) or w < 0:
         raise ValueError(f"w must be finite and >= 0, got {w}")
-    _check_stage(stage, cap)
+    _check_stage(stage, cap, _stage2_form(stage, stage2, cap_penalty))
     c2, C1, fs = _scaled_split(problem)
     T, n, m = C1.shape
     has_u = w > 0
@@ -500,7 +504,7 @@ def build_constrained_trajectory(
     """
     if not K > 0:
         raise ValueError(f"K must be > 0, got {K}")
-    _check_stage(stage, cap)
+    _check_stage(stage, cap, _stage2_form(stage, stage2, cap_penalty))
     c2, C1, fs = _scaled_split(problem)
     T, n, m = C1.shape
     p, h_col = m + 1, m

@@ -1,0 +1,491 @@
+r"""Compiled (numba) kernels of the banded interior-point method for leg-structured LPs.
+
+The rows of a :class:`~allocator.formulations.staged.StagedLP` built with a
+:class:`~allocator.formulations.staged.LegStructure` touch the null-space coordinates of a sample
+through single legs: row ``i`` of sample ``t`` reads
+
+.. math::
+    a_{ti}\, C_{1,t}[\ell_i]\, x_t + b_{ti}\, C_{1,t-1}[\ell_i]\, x_{t-1}
+    + G^q_{ti}\, q_t + F^q_{ti}\, q_{t-1} + g_{ti}\, s ,
+
+with ``q_t = y_t[m:]`` the few epigraph columns (``h_t``, ``u_t``). The kernels below evaluate
+:math:`A z`, :math:`A^\top \lambda` and the blocks of :math:`A^\top D A` in fused loops over
+samples and rows, and factor the block-tridiagonal normal matrix with a block Cholesky
+(:math:`L_t L_t^\top = M_t - W_t W_t^\top`, :math:`W_t = M_{t,t-1} L_{t-1}^{-\top}`), cost
+:math:`O(T p^3)`. All of them release the GIL.
+
+Only imported when numba is installed; :mod:`allocator.backends.banded_ipm` falls back to its
+numpy/LAPACK implementation otherwise (or when ``MCPM_IPM_KERNELS=numpy``).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["LegKernelOperator", "BlockFactor", "KernelNumericalError"]
+
+_FM = {"reassoc", "contract"}  # let LLVM vectorise reductions; no finite-math assumptions
+_JIT = dict(nogil=True, cache=True, fastmath=_FM, error_model="numpy")
+
+
+class KernelNumericalError(RuntimeError):
+    """The block Cholesky met a non-positive pivot at every regularisation tried."""
+
+
+# ------------------------------------------------------------------------------- products
+@nb.njit(**_JIT)
+def _apply(C1, leg, a, b, Gq, Fq, has_fq, g, qn, qi, y, s, out):  # pragma: no cover
+    T, n, m = C1.shape
+    r = leg.shape[0]
+    nq = Gq.shape[2]
+    # xi[t + 1, k] = C1[t, k] . x_t; row 0 and column n are zero (no predecessor, no leg)
+    xi = np.zeros((T + 1, n + 1))
+    for t in range(T):
+        yt = y[t]
+        for k in range(n):
+            c = C1[t, k]
+            acc = 0.0
+            for j in range(m):
+                acc += c[j] * yt[j]
+            xi[t + 1, k] = acc
+    for t in range(T):
+        xc = xi[t + 1]
+        xp = xi[t]
+        yt = y[t]
+        for i in range(r):
+            lg = leg[i]
+            v = g[t, i] * s + a[t, i] * xc[lg] + b[t, i] * xp[lg]
+            for a1 in range(qn[i]):
+                q = qi[i, a1]
+                v += Gq[t, i, q] * yt[m + q]
+            out[t, i] = v
+        if has_fq and t > 0:
+            for i in range(r):
+                acc = 0.0
+                for q in range(nq):
+                    acc += Fq[t, i, q] * y[t - 1, m + q]
+                out[t, i] += acc
+
+
+@nb.njit(**_JIT)
+def _apply_t(C1T, leg, a, b, Gq, Fq, has_fq, g, qn, qi, lam, out):  # pragma: no cover
+    T, m, n = C1T.shape
+    r = leg.shape[0]
+    nq = Gq.shape[2]
+    # v[t + 1, k]: weight of C1[t, k]; row 0 and column n collect what has no leg/sample
+    v = np.zeros((T + 1, n + 1))
+    out[:, m:] = 0.0
+    sacc = 0.0
+    for t in range(T):
+        vc = v[t + 1]
+        vp = v[t]
+        ot = out[t]
+        for i in range(r):
+            L = lam[t, i]
+            lg = leg[i]
+            vc[lg] += a[t, i] * L
+            vp[lg] += b[t, i] * L
+            for a1 in range(qn[i]):
+                q = qi[i, a1]
+                ot[m + q] += Gq[t, i, q] * L
+            sacc += g[t, i] * L
+        if has_fq and t > 0:
+            for i in range(r):
+                for q in range(nq):
+                    out[t - 1, m + q] += Fq[t, i, q] * lam[t, i]
+    for t in range(T):
+        vt = v[t + 1]
+        for j in range(m):
+            c = C1T[t, j]
+            acc = 0.0
+            for k in range(n):
+                acc += c[k] * vt[k]
+            out[t, j] = acc
+    return sacc
+
+
+@nb.njit(**_JIT)
+def _normal(C1T, leg, a, b, Gq, Fq, has_fq, g, qn, qi, D, Md, Mo, kvec, dd, dgf):  # noqa: E501
+    """Blocks of ``A^T D A`` except the ``x``-``x`` parts: lower triangles of the diagonal blocks
+    ``Md``, sub-diagonal blocks ``Mo`` (block ``(t, t-1)`` at ``t``), the arrow column ``kvec``,
+    and the per-leg weights ``dd`` (``x_t``-``x_t``) and ``dgf`` (``x_t``-``x_(t-1)``) from which
+    the caller forms the ``x``-``x`` parts; returns ``kappa``."""
+    T, m, n = C1T.shape
+    r = leg.shape[0]
+    nq = Gq.shape[2]
+    dd[:] = 0.0
+    dgf[:] = 0.0
+    P = np.zeros((T, nq, n))  # x_t with q_t
+    Pf = np.zeros((T, nq, n))  # x_t with q_(t-1)
+    Pb = np.zeros((T, nq, n))  # q_t with x_(t-1) (leg weights at t, basis of t-1)
+    kv = np.zeros((T, n))
+    Md[:] = 0.0
+    Mo[:] = 0.0
+    kvec[:] = 0.0
+    kappa = 0.0
+    for t in range(T):
+        for i in range(r):
+            d = D[t, i]
+            if d == 0.0:
+                continue
+            lg = leg[i]
+            gi = g[t, i] * d
+            if lg >= 0:
+                A_ = a[t, i]
+                dd[t, lg] += A_ * A_ * d
+                kv[t, lg] += A_ * gi
+                for a1 in range(qn[i]):
+                    q = qi[i, a1]
+                    P[t, q, lg] += d * A_ * Gq[t, i, q]
+                if t > 0:
+                    B_ = b[t, i]
+                    dd[t - 1, lg] += B_ * B_ * d
+                    dgf[t, lg] += A_ * B_ * d
+                    kv[t - 1, lg] += B_ * gi
+                    for a1 in range(qn[i]):
+                        q = qi[i, a1]
+                        Pb[t, q, lg] += d * B_ * Gq[t, i, q]
+                    if has_fq:
+                        for q in range(nq):
+                            P[t - 1, q, lg] += d * B_ * Fq[t, i, q]
+                            Pf[t, q, lg] += d * A_ * Fq[t, i, q]
+            for a1 in range(qn[i]):
+                q1 = qi[i, a1]
+                gq1 = Gq[t, i, q1] * d
+                kvec[t, m + q1] += Gq[t, i, q1] * gi
+                for a2 in range(a1 + 1):
+                    q2 = qi[i, a2]
+                    if q2 <= q1:
+                        Md[t, m + q1, m + q2] += gq1 * Gq[t, i, q2]
+                    else:
+                        Md[t, m + q2, m + q1] += gq1 * Gq[t, i, q2]
+            if has_fq and t > 0:
+                for q1 in range(nq):
+                    fq1 = Fq[t, i, q1] * d
+                    kvec[t - 1, m + q1] += Fq[t, i, q1] * gi
+                    for q2 in range(q1 + 1):
+                        Md[t - 1, m + q1, m + q2] += fq1 * Fq[t, i, q2]
+                    for q2 in range(nq):  # row: q_t (G), column: q_(t-1) (F)
+                        Mo[t, m + q2, m + q1] += Gq[t, i, q2] * fq1
+            kappa += g[t, i] * gi
+    for t in range(T):
+        Mdt = Md[t]
+        kvt = kv[t]
+        for j in range(m):
+            cj = C1T[t, j]
+            acc = 0.0
+            for k in range(n):
+                acc += cj[k] * kvt[k]
+            kvec[t, j] = acc
+            for q in range(nq):
+                pq = P[t, q]
+                acc = 0.0
+                for k in range(n):
+                    acc += pq[k] * cj[k]
+                Mdt[m + q, j] = acc
+        if t > 0:
+            Mot = Mo[t]
+            for j in range(m):
+                cj = C1T[t, j]
+                cp = C1T[t - 1, j]
+                for q in range(nq):
+                    pf = Pf[t, q]
+                    pb = Pb[t, q]
+                    acc = 0.0
+                    acc2 = 0.0
+                    for k in range(n):
+                        acc += pf[k] * cj[k]
+                        acc2 += pb[k] * cp[k]
+                    Mot[j, m + q] = acc
+                    Mot[m + q, j] = acc2
+    return kappa
+
+
+# ------------------------------------------------------------------------- factorisation
+@nb.njit(**_JIT)
+def _btchol(Md, Mo, sc, reg, L, W):  # pragma: no cover - compiled
+    """Block Cholesky of the Jacobi-scaled block-tridiagonal matrix plus ``reg I``.
+
+    Reads the lower triangles of ``Md`` and all of ``Mo``; writes ``L`` (lower) and ``W``.
+    Returns 0, ``1 +`` the index of the first non-positive pivot, or -1 if a pivot is NaN.
+    """
+    T, p, _ = Md.shape
+    for t in range(T):
+        Lt = L[t]
+        st = sc[t]
+        for i in range(p):
+            for j in range(i + 1):
+                Lt[i, j] = Md[t, i, j] * st[i] * st[j]
+            Lt[i, i] += reg
+        if t > 0:
+            Wt = W[t]
+            sp = sc[t - 1]
+            Lp = L[t - 1]
+            for i in range(p):
+                for j in range(p):
+                    Wt[i, j] = Mo[t, i, j] * st[i] * sp[j]
+            # W <- W Lp^{-T}
+            for i in range(p):
+                for j in range(p):
+                    acc = Wt[i, j]
+                    for k in range(j):
+                        acc -= Wt[i, k] * Lp[j, k]
+                    Wt[i, j] = acc / Lp[j, j]
+            # L <- L - W W^T (lower)
+            for i in range(p):
+                for j in range(i + 1):
+                    acc = 0.0
+                    for k in range(p):
+                        acc += Wt[i, k] * Wt[j, k]
+                    Lt[i, j] -= acc
+        for j in range(p):
+            acc = Lt[j, j]
+            for k in range(j):
+                acc -= Lt[j, k] * Lt[j, k]
+            if not acc > 0.0:
+                if acc != acc:
+                    return -1
+                return t * p + j + 1
+            dj = np.sqrt(acc)
+            Lt[j, j] = dj
+            inv = 1.0 / dj
+            for i in range(j + 1, p):
+                acc = Lt[i, j]
+                for k in range(j):
+                    acc -= Lt[i, k] * Lt[j, k]
+                Lt[i, j] = acc * inv
+    return 0
+
+
+@nb.njit(**_JIT)
+def _btsolve(L, W, sc, rhs, out):  # pragma: no cover - compiled
+    """``out = S (L L^T)^{-1} S rhs`` with ``S = diag(sc)`` (the scaled factor's inverse).
+
+    The backward sweep is column-oriented, so that every loop reads rows of ``L`` and ``W``.
+    """
+    T, p, _ = L.shape
+    for t in range(T):
+        ot = out[t]
+        for i in range(p):
+            ot[i] = rhs[t, i] * sc[t, i]
+        if t > 0:
+            op = out[t - 1]
+            for i in range(p):
+                Wi = W[t, i]
+                acc = 0.0
+                for k in range(p):
+                    acc += Wi[k] * op[k]
+                ot[i] -= acc
+        for i in range(p):
+            Li = L[t, i]
+            acc = ot[i]
+            for k in range(i):
+                acc -= Li[k] * ot[k]
+            ot[i] = acc / Li[i]
+    for t in range(T - 1, -1, -1):
+        ot = out[t]
+        if t < T - 1:
+            on = out[t + 1]
+            for k in range(p):
+                Wk = W[t + 1, k]
+                xk = on[k]
+                for i in range(p):
+                    ot[i] -= Wk[i] * xk
+        for i in range(p - 1, -1, -1):
+            Li = L[t, i]
+            xi = ot[i] / Li[i]
+            ot[i] = xi
+            for k in range(i):
+                ot[k] -= Li[k] * xi
+    for t in range(T):
+        for i in range(p):
+            out[t, i] *= sc[t, i]
+
+
+# ------------------------------------------------------------------------------ wrappers
+class LegKernelOperator:
+    """Products with ``A``, ``A^T`` and the factor of ``A^T D A`` for a leg-structured LP.
+
+    Same interface as ``banded_ipm._LegOperator`` (``apply``, ``apply_t``, ``factor``).
+    """
+
+    kind = "numba"
+
+    def __init__(self, slp):
+        legs = slp.legs
+        self.T, self.r, self.p = slp.G.shape
+        self.m = slp.n_null
+        self.has_s = slp.has_global
+        self.C1 = np.ascontiguousarray(legs.basis, dtype=float)
+        self.leg = np.ascontiguousarray(legs.leg, dtype=np.int64)
+        ok = self.leg >= 0
+        n = self.C1.shape[1]
+        self.leg_pad = np.ascontiguousarray(np.where(ok, self.leg, n), dtype=np.int64)
+        self.a = np.ascontiguousarray(np.where(ok, legs.a, 0.0), dtype=float)
+        self.b = np.ascontiguousarray(np.where(ok, legs.b, 0.0), dtype=float)
+        self.b[0] = 0.0
+        self.Gq = np.ascontiguousarray(slp.G[:, :, self.m :], dtype=float)
+        self.Fq = np.ascontiguousarray(slp.F[:, :, self.m :], dtype=float)
+        has_fq = bool(np.any(self.Fq))
+        self.g = np.ascontiguousarray(slp.g if self.has_s else np.zeros((self.T, self.r)))
+        self.C1T = np.ascontiguousarray(self.C1.transpose(0, 2, 1))
+        rest = (self.leg, self.a, self.b, self.Gq, self.Fq, has_fq, self.g)
+        self._args = (self.C1, *rest)
+        self._args_t = (self.C1T, *rest)
+        # columns q with a nonzero G entry in some sample, per row (most rows have one)
+        nz = np.any(self.Gq != 0, axis=0)  # (r, nq)
+        self.qn = np.ascontiguousarray(nz.sum(axis=1), dtype=np.int64)
+        self.qi = np.zeros(nz.shape, dtype=np.int64)
+        for i in np.flatnonzero(self.qn):
+            cols = np.flatnonzero(nz[i])
+            self.qi[i, : cols.size] = cols
+        pad = (self.leg_pad, *rest[1:], self.qn, self.qi)
+        self._args_p = (self.C1, *pad)
+        self._args_tp = (self.C1T, *pad)
+
+    def apply(self, y: np.ndarray, s: float) -> np.ndarray:
+        """``A z`` as ``(T, r)``."""
+        out = np.empty((self.T, self.r))
+        _apply(*self._args_p, np.ascontiguousarray(y), float(s), out)
+        return out
+
+    def apply_t(self, lam: np.ndarray) -> tuple[np.ndarray, float]:
+        """``A^T lambda`` as ``((T, p), scalar)``."""
+        out = np.empty((self.T, self.p))
+        s = _apply_t(*self._args_tp, np.ascontiguousarray(lam), out)
+        return out, (float(s) if self.has_s else 0.0)
+
+    def normal(self, D: np.ndarray):
+        """Blocks of ``A^T D A`` (lower triangles of the diagonal blocks), arrow column and
+        corner scalar."""
+        T, p = self.T, self.p
+        Md = np.empty((T, p, p))
+        Mo = np.empty((T, p, p))
+        k = np.empty((T, p))
+        n, m = self.C1.shape[1], self.m
+        dd = np.empty((T, n))
+        dgf = np.empty((T, n))
+        kappa = _normal(
+            *self._args_t, self.qn, self.qi, np.ascontiguousarray(D), Md, Mo, k, dd, dgf
+        )
+        # x-x parts: C1_t^T diag(dd_t) C1_t and C1_t^T diag(dgf_t) C1_(t-1) (batched GEMM)
+        np.matmul(self.C1T * dd[:, None, :], self.C1, out=Md[:, :m, :m])
+        if T > 1:
+            np.matmul(self.C1T[1:] * dgf[1:, None, :], self.C1[:-1], out=Mo[1:, :m, :m])
+        return Md, Mo, k, float(kappa)
+
+    def factor(self, D: np.ndarray, reg: float = 1e-13) -> BlockFactor:
+        return BlockFactor(*self.normal(D), self.has_s, reg)
+
+
+class BlockFactor:
+    """Regularised block Cholesky factor of the arrow matrix ``[[K, k], [k^T, kappa]]``.
+
+    ``K`` is Jacobi-scaled to unit diagonal, so ``reg`` is relative; it is raised a
+    hundredfold while a pivot is not positive (at most 8 times).
+    """
+
+    def __init__(self, Md, Mo, k, kappa, has_s: bool, reg: float = 1e-13):
+        T, p, _ = Md.shape
+        self.shape = (T, p)
+        diag = np.diagonal(Md, axis1=1, axis2=2)
+        if not (np.isfinite(diag).all() and (diag > 0).any()):
+            raise KernelNumericalError("normal matrix is not finite or has no positive diagonal")
+        self.sc = np.ascontiguousarray(1.0 / np.sqrt(np.maximum(diag, 1e-30 * float(diag.max()))))
+        self.L = np.empty((T, p, p))
+        self.W = np.empty((T, p, p))
+        self.W[0] = 0.0
+        delta = reg
+        for _ in range(8):
+            info = _btchol(Md, Mo, self.sc, delta, self.L, self.W)
+            if info == 0:
+                break
+            if info < 0:
+                raise KernelNumericalError("normal matrix is not finite")
+            delta *= 100.0
+        else:
+            raise KernelNumericalError(f"block Cholesky failed (pivot {info})")
+        self.delta = delta
+        self.has_s = has_s
+        if has_s:
+            self.k = k
+            self.v = self._solve_k(k)
+            self.sigma = kappa - float(np.sum(k * self.v))
+            floor = 1e-14 * max(abs(kappa), 1e-300)
+            if not self.sigma > floor:
+                self.sigma = floor + max(self.sigma, 0.0)
+
+    def _solve_k(self, rhs: np.ndarray) -> np.ndarray:
+        out = np.empty(self.shape)
+        _btsolve(self.L, self.W, self.sc, np.ascontiguousarray(rhs), out)
+        return out
+
+    def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
+        u = self._solve_k(ry)
+        if not self.has_s:
+            return u, 0.0
+        ds = (rs - float(np.sum(self.k * u))) / self.sigma
+        return u - self.v * ds, ds
+
+
+# --------------------------------------------------------------------------- elementwise
+@nb.njit(**_JIT)
+def _step_lengths(w, dw, lam, dl):  # pragma: no cover - compiled
+    ap = np.inf
+    ad = np.inf
+    for i in range(w.size):
+        if dw[i] < 0.0:
+            r = -w[i] / dw[i]
+            if r < ap:
+                ap = r
+        if dl[i] < 0.0:
+            r = -lam[i] / dl[i]
+            if r < ad:
+                ad = r
+    return ap, ad
+
+
+@nb.njit(**_JIT)
+def _direction_rhs(D, rc, lam, rp, q):  # pragma: no cover - compiled
+    for i in range(D.size):
+        q[i] = D[i] * (rc[i] / lam[i] - rp[i])
+
+
+@nb.njit(**_JIT)
+def _direction_duals(D, Adz, q, rc, w, lam, dl, dw):  # pragma: no cover - compiled
+    for i in range(D.size):
+        v = D[i] * Adz[i] - q[i]
+        dl[i] = v
+        dw[i] = (-rc[i] - w[i] * v) / lam[i]
+
+
+def step_lengths(w, dw, lam, dl) -> tuple[float, float]:
+    """Largest ``a_p``, ``a_d`` with ``w + a_p dw >= 0``, ``lam + a_d dl >= 0`` (``inf`` if
+    unbounded)."""
+    ap, ad = _step_lengths(w.ravel(), dw.ravel(), lam.ravel(), dl.ravel())
+    return float(ap), float(ad)
+
+
+def direction_rhs(D, rc, lam, rp):
+    """``q = D (rc / lam - rp)``."""
+    q = np.empty_like(D)
+    _direction_rhs(D.ravel(), rc.ravel(), lam.ravel(), rp.ravel(), q.ravel())
+    return q
+
+
+def direction_duals(D, Adz, q, rc, w, lam):
+    """``dl = D A dz - q`` and ``dw = (-rc - w dl) / lam``."""
+    dl = np.empty_like(D)
+    dw = np.empty_like(D)
+    _direction_duals(
+        D.ravel(),
+        Adz.ravel(),
+        q.ravel(),
+        rc.ravel(),
+        w.ravel(),
+        lam.ravel(),
+        dl.ravel(),
+        dw.ravel(),
+    )
+    return dl, dw
