@@ -204,11 +204,13 @@ def _normal(C1T, leg, a, b, Gq, Fq, has_fq, g, qn, qi, D, Md, Mo, kvec, dd, dgf)
 
 # ------------------------------------------------------------------------- factorisation
 @nb.njit(**_JIT)
-def _btchol(Md, Mo, sc, reg, L, W):  # pragma: no cover - compiled
+def _btchol(Md, Mo, sc, reg, L, WT):  # pragma: no cover - compiled
     """Block Cholesky of the Jacobi-scaled block-tridiagonal matrix plus ``reg I``.
 
-    Reads the lower triangles of ``Md`` and all of ``Mo``; writes ``L`` (lower) and ``W``.
-    Returns 0, ``1 +`` the index of the first non-positive pivot, or -1 if a pivot is NaN.
+    Reads the lower triangles of ``Md`` and all of ``Mo``; writes ``L`` (lower) and
+    ``WT[t] = W_t^T`` (stored transposed, so that the triangular solve and the update run
+    along rows). Returns 0, ``1 +`` the index of the first non-positive pivot, or -1 if a
+    pivot is NaN.
     """
     T, p, _ = Md.shape
     for t in range(T):
@@ -219,50 +221,57 @@ def _btchol(Md, Mo, sc, reg, L, W):  # pragma: no cover - compiled
                 Lt[i, j] = Md[t, i, j] * st[i] * st[j]
             Lt[i, i] += reg
         if t > 0:
-            Wt = W[t]
+            Wt = WT[t]
             sp = sc[t - 1]
             Lp = L[t - 1]
-            for i in range(p):
-                for j in range(p):
-                    Wt[i, j] = Mo[t, i, j] * st[i] * sp[j]
-            # W <- W Lp^{-T}
-            for i in range(p):
-                for j in range(p):
-                    acc = Wt[i, j]
-                    for k in range(j):
-                        acc -= Wt[i, k] * Lp[j, k]
-                    Wt[i, j] = acc / Lp[j, j]
-            # L <- L - W W^T (lower)
-            for i in range(p):
-                for j in range(i + 1):
-                    acc = 0.0
-                    for k in range(p):
-                        acc += Wt[i, k] * Wt[j, k]
-                    Lt[i, j] -= acc
+            for j in range(p):
+                for i in range(p):
+                    Wt[j, i] = Mo[t, i, j] * st[i] * sp[j]
+            # W <- W Lp^{-T}, i.e. WT <- Lp^{-1} WT (forward substitution over rows)
+            for j in range(p):
+                Wj = Wt[j]
+                for k in range(j):
+                    f = Lp[j, k]
+                    Wk = Wt[k]
+                    for i in range(p):
+                        Wj[i] -= f * Wk[i]
+                inv = 1.0 / Lp[j, j]
+                for i in range(p):
+                    Wj[i] *= inv
+            # L <- L - W W^T = L - WT^T WT (lower triangle)
+            for k in range(p):
+                Wk = Wt[k]
+                for i in range(p):
+                    f = Wk[i]
+                    Li = Lt[i]
+                    for j in range(i + 1):
+                        Li[j] -= f * Wk[j]
         for j in range(p):
-            acc = Lt[j, j]
+            Lj = Lt[j]
+            acc = Lj[j]
             for k in range(j):
-                acc -= Lt[j, k] * Lt[j, k]
+                acc -= Lj[k] * Lj[k]
             if not acc > 0.0:
                 if acc != acc:
                     return -1
                 return t * p + j + 1
             dj = np.sqrt(acc)
-            Lt[j, j] = dj
+            Lj[j] = dj
             inv = 1.0 / dj
             for i in range(j + 1, p):
-                acc = Lt[i, j]
+                Li = Lt[i]
+                acc = Li[j]
                 for k in range(j):
-                    acc -= Lt[i, k] * Lt[j, k]
-                Lt[i, j] = acc * inv
+                    acc -= Li[k] * Lj[k]
+                Li[j] = acc * inv
     return 0
 
 
 @nb.njit(**_JIT)
-def _btsolve(L, W, sc, rhs, out):  # pragma: no cover - compiled
+def _btsolve(L, WT, sc, rhs, out):  # pragma: no cover - compiled
     """``out = S (L L^T)^{-1} S rhs`` with ``S = diag(sc)`` (the scaled factor's inverse).
 
-    The backward sweep is column-oriented, so that every loop reads rows of ``L`` and ``W``.
+    Every loop reads rows of ``L`` and ``WT``.
     """
     T, p, _ = L.shape
     for t in range(T):
@@ -271,12 +280,12 @@ def _btsolve(L, W, sc, rhs, out):  # pragma: no cover - compiled
             ot[i] = rhs[t, i] * sc[t, i]
         if t > 0:
             op = out[t - 1]
-            for i in range(p):
-                Wi = W[t, i]
-                acc = 0.0
-                for k in range(p):
-                    acc += Wi[k] * op[k]
-                ot[i] -= acc
+            Wt = WT[t]
+            for k in range(p):
+                xk = op[k]
+                Wk = Wt[k]
+                for i in range(p):
+                    ot[i] -= Wk[i] * xk
         for i in range(p):
             Li = L[t, i]
             acc = ot[i]
@@ -287,11 +296,13 @@ def _btsolve(L, W, sc, rhs, out):  # pragma: no cover - compiled
         ot = out[t]
         if t < T - 1:
             on = out[t + 1]
-            for k in range(p):
-                Wk = W[t + 1, k]
-                xk = on[k]
-                for i in range(p):
-                    ot[i] -= Wk[i] * xk
+            Wn = WT[t + 1]
+            for i in range(p):
+                Wi = Wn[i]
+                acc = 0.0
+                for k in range(p):
+                    acc += Wi[k] * on[k]
+                ot[i] -= acc
         for i in range(p - 1, -1, -1):
             Li = L[t, i]
             xi = ot[i] / Li[i]
@@ -394,11 +405,11 @@ class BlockFactor:
             raise KernelNumericalError("normal matrix is not finite or has no positive diagonal")
         self.sc = np.ascontiguousarray(1.0 / np.sqrt(np.maximum(diag, 1e-30 * float(diag.max()))))
         self.L = np.empty((T, p, p))
-        self.W = np.empty((T, p, p))
-        self.W[0] = 0.0
+        self.WT = np.empty((T, p, p))
+        self.WT[0] = 0.0
         delta = reg
         for _ in range(8):
-            info = _btchol(Md, Mo, self.sc, delta, self.L, self.W)
+            info = _btchol(Md, Mo, self.sc, delta, self.L, self.WT)
             if info == 0:
                 break
             if info < 0:
@@ -418,7 +429,7 @@ class BlockFactor:
 
     def _solve_k(self, rhs: np.ndarray) -> np.ndarray:
         out = np.empty(self.shape)
-        _btsolve(self.L, self.W, self.sc, np.ascontiguousarray(rhs), out)
+        _btsolve(self.L, self.WT, self.sc, np.ascontiguousarray(rhs), out)
         return out
 
     def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
@@ -489,3 +500,90 @@ def direction_duals(D, Adz, q, rc, w, lam):
         dw.ravel(),
     )
     return dl, dw
+
+
+@nb.njit(**_JIT)
+def _residual_stats(Az, w, e, lam, rp):  # pragma: no cover - compiled
+    pmax = 0.0
+    el = 0.0
+    wl = 0.0
+    for i in range(Az.size):
+        v = Az[i] + w[i] - e[i]
+        rp[i] = v
+        if abs(v) > pmax:
+            pmax = abs(v)
+        el += e[i] * lam[i]
+        wl += w[i] * lam[i]
+    return pmax, el, wl
+
+
+@nb.njit(**_JIT)
+def _affine_mu(w, dw, lam, dl, ap, ad):  # pragma: no cover - compiled
+    acc = 0.0
+    for i in range(w.size):
+        acc += (w[i] + ap * dw[i]) * (lam[i] + ad * dl[i])
+    return acc
+
+
+@nb.njit(**_JIT)
+def _combined_target(w, lam, dw, dl, shift, rc):  # pragma: no cover - compiled
+    for i in range(w.size):
+        rc[i] = w[i] * lam[i] + dw[i] * dl[i] - shift
+
+
+@nb.njit(**_JIT)
+def _corrector_target(w, dw, lam, dl, at, target, rc, out):  # pragma: no cover - compiled
+    lo = 0.1 * target
+    hi = 10.0 * target
+    for i in range(w.size):
+        v = (w[i] + at * dw[i]) * (lam[i] + at * dl[i])
+        c = min(max(v, lo), hi) - v
+        if c < -hi:
+            c = -hi
+        out[i] = rc[i] - c
+
+
+@nb.njit(**_JIT)
+def _advance(v, dv, a, floor):  # pragma: no cover - compiled
+    ok = True
+    for i in range(v.size):
+        x = v[i] + a * dv[i]
+        if not np.isfinite(x):
+            ok = False
+        v[i] = max(x, floor)
+    return ok
+
+
+def residual_stats(Az, w, e, lam):
+    """``rp = A z + w - e`` and ``(max |rp|, e . lam, w . lam)`` in one pass."""
+    rp = np.empty_like(Az)
+    pmax, el, wl = _residual_stats(Az.ravel(), w.ravel(), e.ravel(), lam.ravel(), rp.ravel())
+    return rp, float(pmax), float(el), float(wl)
+
+
+def affine_mu(w, dw, lam, dl, ap, ad) -> float:
+    """``sum((w + ap dw) (lam + ad dl))``."""
+    return float(_affine_mu(w.ravel(), dw.ravel(), lam.ravel(), dl.ravel(), ap, ad))
+
+
+def combined_target(w, lam, dw, dl, shift):
+    """Mehrotra's complementarity target ``w lam + dw dl - shift``."""
+    rc = np.empty_like(w)
+    _combined_target(w.ravel(), lam.ravel(), dw.ravel(), dl.ravel(), shift, rc.ravel())
+    return rc
+
+
+def corrector_target(w, dw, lam, dl, at, target, rc):
+    """Gondzio's corrected target: ``rc - (clip(v, 0.1 t, 10 t) - v)`` (the correction floored
+    at ``-10 t``) with ``v = (w + at dw)(lam + at dl)``."""
+    out = np.empty_like(rc)
+    _corrector_target(
+        w.ravel(), dw.ravel(), lam.ravel(), dl.ravel(), at, target, rc.ravel(), out.ravel()
+    )
+    return out
+
+
+def advance(v, dv, a, floor=1e-300):
+    """``max(v + a dv, floor)`` in place (a fresh copy of ``v``); ``None`` if not finite."""
+    v = np.array(v, copy=True)
+    return v if _advance(v.ravel(), dv.ravel(), a, floor) else None

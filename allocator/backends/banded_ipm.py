@@ -309,12 +309,40 @@ def _np_direction_duals(D, Adz, q, rc, w, lam):
     return dl, (-rc - w * dl) / lam
 
 
+def _np_residual_stats(Az, w, e, lam):
+    rp = Az + w - e
+    return rp, float(np.max(np.abs(rp))), float(np.sum(e * lam)), float(np.sum(w * lam))
+
+
+def _np_affine_mu(w, dw, lam, dl, ap, ad) -> float:
+    return float(np.sum((w + ap * dw) * (lam + ad * dl)))
+
+
+def _np_combined_target(w, lam, dw, dl, shift):
+    return w * lam + dw * dl - shift
+
+
+def _np_corrector_target(w, dw, lam, dl, at, target, rc):
+    v = (w + at * dw) * (lam + at * dl)
+    return rc - np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
+
+
+def _np_advance(v, dv, a, floor=1e-300):
+    v = v + a * dv
+    return np.maximum(v, floor) if np.isfinite(v).all() else None
+
+
 try:  # compiled kernels (optional: numba)
     from ._ipm_kernels import (
         KernelNumericalError,
         LegKernelOperator,
+        advance,
+        affine_mu,
+        combined_target,
+        corrector_target,
         direction_duals,
         direction_rhs,
+        residual_stats,
         step_lengths,
     )
 except ImportError:  # pragma: no cover - exercised only without numba
@@ -322,6 +350,11 @@ except ImportError:  # pragma: no cover - exercised only without numba
     step_lengths = _np_step_lengths
     direction_rhs = _np_direction_rhs
     direction_duals = _np_direction_duals
+    residual_stats = _np_residual_stats
+    affine_mu = _np_affine_mu
+    combined_target = _np_combined_target
+    corrector_target = _np_corrector_target
+    advance = _np_advance
 
     class KernelNumericalError(RuntimeError):
         pass
@@ -540,9 +573,9 @@ def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine):
     """
     aff = _direction(op, D, fac, w, lam, rp, ry, rs, w * lam)
     ap, ad = _steps(w, lam, aff)
-    mu_aff = float(np.sum((w + ap * aff[2]) * (lam + ad * aff[3]))) / w.size
+    mu_aff = affine_mu(w, aff[2], lam, aff[3], ap, ad) / w.size
     sigma = min((mu_aff / mu) ** 3, 1.0) if mu > 0 else 0.0
-    rc = w * lam + aff[2] * aff[3] - sigma * mu
+    rc = combined_target(w, lam, aff[2], aff[3], sigma * mu)
     d = _direction(op, D, fac, w, lam, rp, ry, rs, rc)
     ap, ad = _steps(w, lam, d)
     target = sigma * mu
@@ -551,9 +584,7 @@ def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine):
         if a_min >= 0.99:
             break
         at = min(1.0, 1.5 * a_min + 0.1)
-        v = (w + at * d[2]) * (lam + at * d[3])
-        corr = np.maximum(np.clip(v, 0.1 * target, 10.0 * target) - v, -10.0 * target)
-        nrc = rc - corr
+        nrc = corrector_target(w, d[2], lam, d[3], at, target, rc)
         nd = _direction(op, D, fac, w, lam, rp, ry, rs, nrc)
         nap, nad = _steps(w, lam, nd)
         if min(nap, nad) < a_min + 0.1 * (at - a_min):
@@ -624,13 +655,13 @@ def _solve_once(
     try:
         y, s, w, lam = _initial_point(op, e, c, cg)
         for it in range(max_iter + 1):
-            rp = op.apply(y, s) + w - e
+            rp, pmax, el, wl = residual_stats(op.apply(y, s), w, e, lam)
             ry, rs = op.apply_t(lam)
             ry, rs = ry + c, rs + cg
             pobj = float(np.sum(c * y)) + cg * s
-            dobj = -float(np.sum(e * lam))
-            mu = float(np.sum(w * lam)) / w.size
-            pres = float(np.max(np.abs(rp))) / e_norm
+            dobj = -el
+            mu = wl / w.size
+            pres = pmax / e_norm
             dres = max(float(np.max(np.abs(ry))), abs(rs)) / c_norm
             gap = abs(pobj - dobj) / max(abs(pobj), abs(dobj), 1e-9)
             log.debug(
@@ -676,12 +707,10 @@ def _solve_once(
             eta = step_fraction
             ap, ad = _steps(w, lam, d, eta)
             log.debug("    sigma %.2e  ap %.3f  ad %.3f", sigma, ap, ad)
-            y, s, w = y + ap * d[0], s + ap * d[1], w + ap * d[2]
-            lam = lam + ad * d[3]
-            if not (np.isfinite(y).all() and np.isfinite(lam).all() and np.isfinite(s)):
+            y, s = y + ap * d[0], s + ap * d[1]
+            w, lam = advance(w, d[2], ap), advance(lam, d[3], ad)
+            if w is None or lam is None or not (np.isfinite(y).all() and np.isfinite(s)):
                 raise _NumericalError("non-finite iterate")
-            w = np.maximum(w, 1e-300)
-            lam = np.maximum(lam, 1e-300)
     except _NUMERICAL_ERRORS as err:
         log.warning("banded IPM: %s at iteration %d", err, it)
         status = "numerical_error"
