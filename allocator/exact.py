@@ -59,6 +59,10 @@ PARALLEL_STAGES = True
 """With the banded IPM, solve the weighted stage 2 (``min M S + mean_t V_t``, which does not need
 the stage-1 value) in a second thread while stage 1 runs. Its compiled kernels release the GIL,
 so on two cores the stages overlap; the result is the same as in sequence."""
+PARALLEL_MAX_ENTRIES = 4e7
+"""Largest ``T r p`` (samples x rows x variables per sample of the staged LP) solved with both
+stages at once: above it the stages run in sequence, which halves the peak memory (measured:
+2x2 at T = 10,000, ``T r p = 2e7``: 1.5 GB in parallel, 0.7 GB in sequence)."""
 
 
 def _check_w(w) -> float:
@@ -300,7 +304,9 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
 
     t_start = time.perf_counter()
     pool = pending = None
-    if solver == "ipm" and PARALLEL_STAGES:
+    if solver == "ipm" and PARALLEL_STAGES and _staged_entries(problem, kind, param) <= (
+        PARALLEL_MAX_ENTRIES
+    ):
         # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
         pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
         pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
@@ -355,6 +361,14 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     info["parallel_stages"] = pending is not None
     return Allocation(F, kind, solver, Status.OPTIMAL, w, "trajectory", V, cert, solve_time,
                       build_time, info)
+
+
+def _staged_entries(problem: AllocationProblem, kind: str, param: float) -> float:
+    """``T r p`` of the staged LP, without building it: ``r ~ 4 n + 2`` rows (force and
+    difference pairs, plus bounds) and ``p = n - 4`` variables per sample."""
+    n, T = problem.n_forces, problem.n_samples
+    bounds = sum(lim is not None for lim in (problem.lower, problem.upper))
+    return float(T) * ((4 + bounds) * n + 2) * (n - 4)
 
 
 def _stage_one(problem, kind, param, solver, gap_tol, values):

@@ -32,7 +32,7 @@ import resource
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -249,13 +249,23 @@ def _growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
     """One growth case (run in a fresh process): build, allocate, time and peak memory."""
     from allocator import allocate
 
+    # one-time costs of a fresh process (numba kernels loaded from their cache, or compiled)
+    # are paid on a tiny problem first and reported apart
+    t_jit = time.perf_counter()
+    allocate(load_problem("1x2", prefix=8), "penalty", w=w, horizon=horizon)
+    t_jit = time.perf_counter() - t_jit
     base = _maxrss_mb()
     prob, t_build = _timed(load_problem, layout, T)
     kw = {"solver": "ipm", "gap_tol": GROWTH_GAP_TOL} if horizon == "trajectory" else {}
     a, t_solve = _timed(allocate, prob, "penalty", w=w, horizon=horizon, **kw)
+    its = None
+    if horizon == "trajectory":
+        its = f"{a.info['stage1']['iterations']}+{a.info['stage2']['iterations']}"
     return {"layout": layout, "T": T, "horizon": horizon, "n": prob.J.shape[2],
             "build_s": t_build, "solve_s": t_solve, "peak_rss_delta_mb": _maxrss_mb() - base,
-            "H": a.H, "U": a.U, "V": a.V, "gap": a.gap, "solver": a.solver}
+            "H": a.H, "U": a.U, "V": a.V, "gap": a.gap, "solver": a.solver,
+            "iterations": its, "parallel_stages": a.info.get("parallel_stages"),
+            "warmup_s": t_jit}
 
 
 def _linprog_case(layout: str, prefix: int, w: float) -> dict:
@@ -762,17 +772,25 @@ def _growth_md(summary: dict) -> str:
             "case; a case whose extrapolated time exceeds what is left is not run and its "
             "estimate (from the largest measured case: time ~ T n^2 step, ~ T (n-4)^3 "
             "trajectory; memory ~ T n^2 / T (n-4)^2) is shown in italics.", "",
-            "| layout | n | T | horizon | status | build [s] | solve [s] | peak RSS delta [MB] |"
-            " H [N] | U [N] | gap |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "| layout | n | T | horizon | status | build [s] | solve [s] | solve / sample [ms] |"
+            " IPM iterations (stage 1+2) | stages in parallel | peak RSS delta [MB] |"
+            " H [N] | U [N] | gap |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in g["cases"]:
         meas = c["status"] == "measured"
         s = _f(c.get("solve_s"), ".2f")
         m = _f(c.get("peak_rss_delta_mb"), ".0f")
+        per = (_f(1e3 * c["solve_s"] / c["T"], ".3f") if c.get("solve_s") is not None
+               else "n/a")
         if not meas and c.get("solve_s") is not None:
-            s, m = f"*~{s}*", f"*~{m}*"
+            s, m, per = f"*~{s}*", f"*~{m}*", f"*~{per}*"
+        par = c.get("parallel_stages")
+        par = "n/a" if par is None else ("yes" if par else "no")
         out.append(f"| {c['layout']} | {c['n']} | {c['T']} | {c['horizon']} | {c['status']} | "
-                   f"{_f(c.get('build_s'), '.2f')} | {s} | {m} | {_f(c.get('H'), '.2f')} | "
-                   f"{_f(c.get('U'), '.4f')} | {_f(c.get('gap'), '.1e')} |")
+                   f"{_f(c.get('build_s'), '.2f')} | {s} | {per} | "
+                   f"{c.get('iterations') or 'n/a'} | {par} | {m} | "
+                   f"{_f(c.get('H'), '.2f')} | {_f(c.get('U'), '.4f')} | "
+                   f"{_f(c.get('gap'), '.1e')} |")
     return "\n".join(out + [""]) + "\n"
 
 
@@ -922,6 +940,29 @@ def run_paper_benchmark(out_dir=RESULTS_DIR, seed: int = 0, quick: bool = False,
     write_findings(json.loads((out / "summary.json").read_text()), out / "findings.md")
     rep(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
     return slim
+
+
+def run_growth_benchmark(out_dir=RESULTS_DIR, case_timeout_s: float = 3600.0,
+                         progress: bool | Callable = True, config: BenchmarkConfig | None = None
+                         ) -> dict:
+    """Run the whole growth study, every case measured (no overall budget): ``mcpm bench
+    growth``. Writes ``growth_full.md`` and ``growth_full.json`` into ``out_dir``.
+
+    Each case runs in a fresh process with ``case_timeout_s``; on this 2-core machine the
+    whole study takes about half an hour (T = 100,000 and 6 x 6 dominate).
+    """
+    cfg = config or BenchmarkConfig.full()
+    cfg = replace(cfg, growth_budget_s=1e9, growth_case_timeout_s=case_timeout_s)
+    rep = _Reporter(progress)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    summary = {"machine": machine_info(), "growth": _run_growth(cfg, rep, float("inf"))}
+    summary["wall_time_s"] = time.perf_counter() - t0
+    (out / "growth_full.md").write_text(_growth_md(summary))
+    (out / "growth_full.json").write_text(json.dumps(summary, indent=1, default=_json_default))
+    rep(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
+    return summary
 
 
 def _json_default(o):

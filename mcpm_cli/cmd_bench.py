@@ -1,4 +1,5 @@
-"""``mcpm bench paper``: the paper benchmark (Section 5.2, Figs. 8-13), tables and figures.
+"""``mcpm bench paper``: the paper benchmark (Section 5.2, Figs. 8-13), tables and figures;
+``mcpm bench growth``: the whole growth study (every case measured).
 
 Runs :func:`benchmarks.paper.run_paper_benchmark` and writes PNG figures, Markdown tables,
 ``results.csv``, ``summary.json`` and ``findings.md`` to ``--out`` (default
@@ -43,6 +44,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="small subset for smoke tests (< 60 s)")
     q.add_argument("--skip-growth", action="store_true", help="skip the growth study")
     q.set_defaults(func=run)
+    g = suites.add_parser("growth", help="the whole growth study, every case measured (~30 min)",
+                          description="Time and peak memory of the exact allocation for T up "
+                          "to 100,000 and layouts up to 6 x 6, each case in a fresh process.")
+    g.add_argument("--out", default=str(_ROOT / "benchmarks" / "results"), metavar="DIR",
+                   help="output folder (default: benchmarks/results)")
+    g.add_argument("--case-timeout", type=float, default=3600.0, metavar="S",
+                   help="timeout per case [s] (default 3600)")
+    g.set_defaults(func=run_growth)
     return p
 
 
@@ -70,6 +79,13 @@ def _progress():
         print(f"[{time.perf_counter() - t0:7.1f} s] {msg}", file=sys.stderr, flush=True)
 
     return line
+
+
+def run_growth(args) -> int:
+    paper = _benchmarks()
+    paper.run_growth_benchmark(args.out, case_timeout_s=args.case_timeout,
+                               progress=_progress())
+    return 0
 
 
 def run(args) -> int:

@@ -211,7 +211,13 @@ class _Rows:
         self.b.append(np.zeros((self.T, k)) if b is None else b)
 
     def stack(self, basis: np.ndarray):
-        cat = [np.concatenate(x, axis=1) for x in (self.G, self.F, self.g, self.e)]
+        # concatenate one kind at a time and drop its parts: peak memory 1.5x, not 2x, of G, F
+        cat = []
+        for name in ("G", "F", "g", "e"):
+            parts = getattr(self, name)
+            setattr(self, name, None)
+            cat.append(np.concatenate(parts, axis=1))
+            parts.clear()
         legs = LegStructure(
             basis,
             np.concatenate(self.leg),
