@@ -90,6 +90,8 @@ class BenchmarkConfig:
     growth_budget_s: float = 260.0
     growth_case_timeout_s: float = 150.0
     perf_w: float = 500.0
+    target_layout: str = "2x2"
+    target_repeats: int = 7
 
     @classmethod
     def full(cls) -> BenchmarkConfig:
@@ -101,7 +103,7 @@ class BenchmarkConfig:
                    pso_options=dict(QUICK_PSO_OPTIONS), front_points=5, front_budget_s=15.0,
                    linprog_cases=(("1x2", 50),), linprog_timeout_s=20.0,
                    step_backend_layout="1x2", growth_T_layout="1x2", growth_T=(628, 2000),
-                   growth_layouts=("1x2",),
+                   growth_layouts=("1x2",), target_layout="1x2", target_repeats=2,
                    growth_budget_s=20.0, growth_case_timeout_s=15.0)
 
 
@@ -433,6 +435,8 @@ def _run_performance(cfg: BenchmarkConfig, layouts: dict, rep, deadline) -> dict
                          linprog_status=f"not completed within {timeout:.0f} s" if
                          status == "timeout" else str(lin))
         out["lp"].append(entry)
+    rep("performance: trajectory target (2x2, w = 500, both stages), repeated")
+    out["trajectory_target"] = _trajectory_target(cfg)
     layout = cfg.step_backend_layout
     rep(f"performance: step horizon DAQP vs HiGHS, {layout}")
     prob = load_problem(layout)
@@ -444,6 +448,58 @@ def _run_performance(cfg: BenchmarkConfig, layouts: dict, rep, deadline) -> dict
     d, h = out["step_backends"]
     out["daqp_over_highs_speed"] = d["samples_per_s"] / h["samples_per_s"]
     return out
+
+
+def _trajectory_target(cfg: BenchmarkConfig) -> dict:
+    """The issue's target case timed side by side: ``allocate`` (both stages, certified) with
+    the default IPM (compiled kernels, stages in two threads), with the stages in sequence,
+    with the numpy kernels in sequence (the previous implementation's linear algebra), and
+    stage 1 alone through Clarabel on the sparse direct LP. Median and min of
+    ``cfg.target_repeats`` runs (after one warm-up run each)."""
+    import statistics
+
+    from allocator import allocate, exact
+    from allocator.backends import solve_lp
+    from allocator.formulations.direct import build_direct_trajectory
+
+    layout, w = cfg.target_layout, cfg.perf_w
+    prob = load_problem(layout)
+    variants = (("ipm, compiled kernels, stages in parallel (default)", True, "numba"),
+                ("ipm, compiled kernels, stages in sequence", False, "numba"),
+                ("ipm, numpy kernels, stages in sequence", False, "numpy"))
+    rows = []
+    saved_par, saved_env = exact.PARALLEL_STAGES, os.environ.get("MCPM_IPM_KERNELS")
+    try:
+        for label, par, kern in variants:
+            exact.PARALLEL_STAGES = par
+            os.environ["MCPM_IPM_KERNELS"] = kern
+            times, a = [], None
+            for i in range(cfg.target_repeats + 1):
+                a, wall = _timed(allocate, prob, "penalty", w=w, horizon="trajectory")
+                if i:
+                    times.append(wall)
+            rows.append({"variant": label, "median_s": statistics.median(times),
+                         "min_s": min(times), "max_s": max(times), "runs": len(times),
+                         "iterations": f"{a.info['stage1']['iterations']}+"
+                                       f"{a.info['stage2']['iterations']}",
+                         "V": a.V, "gap": a.gap})
+    finally:
+        exact.PARALLEL_STAGES = saved_par
+        if saved_env is None:
+            os.environ.pop("MCPM_IPM_KERNELS", None)
+        else:
+            os.environ["MCPM_IPM_KERNELS"] = saved_env
+    lp = build_direct_trajectory(prob, "penalty", w, stage=1)
+    raw, t_cl = _timed(solve_lp, lp, "clarabel", 1e-8)
+    clar = {"variant": "Clarabel direct, sparse LP, stage 1 only (tol 1e-8)", "median_s": t_cl,
+            "min_s": t_cl, "max_s": t_cl, "runs": 1, "iterations": str(raw.iterations),
+            "V": raw.objective * lp.objective_scale if raw.objective is not None else None,
+            "gap": None, "status": raw.native_status}
+    base = rows[0]["median_s"]
+    for r in [*rows, clar]:
+        r["over_default"] = r["median_s"] / base
+    return {"layout": layout, "w": w, "T": prob.n_samples, "target_s": 0.5,
+            "rows": [*rows, clar]}
 
 
 def _run_growth(cfg: BenchmarkConfig, rep, deadline) -> dict:
@@ -500,7 +556,9 @@ def _estimate(done: dict, hz: str, T: int, n: int) -> dict | None:
     same = [(k, v) for k, v in done.items() if k[0] == hz]
     if not same:
         return None
-    (_, T0, n0), r = max(same, key=lambda kv: kv[0][1] * kv[0][2])
+    # the measured case nearest in layout (then in T): the cost is far from linear in n
+    (_, T0, n0), r = min(same, key=lambda kv: (abs(math.log(kv[0][2] / n)),
+                                               abs(math.log(kv[0][1] / T))))
     p, p0 = max(n - 4, 1), max(n0 - 4, 1)
     if hz == "step":
         ft, fm = (T / T0) * (n / n0) ** 2, (T / T0) * (n / n0) ** 2
@@ -747,6 +805,20 @@ def _performance_md(summary: dict) -> str:
                    f"{r.get('n_rows', 'n/a')} | {r['ipm_s']:.3f} | {_f(r['linprog_s'], '.3f')} |"
                    f" {_f(r['ratio'], '.1f')} | {_f(r.get('objective_rel_diff'), '.1e')} | "
                    f"{r['ipm_status']} | {r['linprog_status']} |")
+    tt = p.get("trajectory_target")
+    if tt:
+        out += ["", f"## Trajectory horizon target: {tt['layout']}, T = {tt['T']}, "
+                f"w = {tt['w']:g}, both stages, certified (target {tt['target_s']:g} s)", "",
+                "`allocate(problem, 'penalty', w=500, horizon='trajectory')` wall clock (build, "
+                "both stages, certification and verification included), repeated in this run; "
+                "the ratio is each variant's median over the default's.", "",
+                "| variant | median [s] | min [s] | max [s] | runs | IPM iterations | "
+                "/ default | V [N] | gap |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in tt["rows"]:
+            out.append(f"| {r['variant']} | {r['median_s']:.3f} | {r['min_s']:.3f} | "
+                       f"{r['max_s']:.3f} | {r['runs']} | {r['iterations']} | "
+                       f"{r['over_default']:.2f} | {_f(r['V'], '.6f')} | "
+                       f"{_f(r['gap'], '.1e')} |")
     out += ["", f"## Step horizon: DAQP vs HiGHS per sample (w = {p['w']:g})", "",
             "| layout | backend | T | time [s] | samples/s | V [N] |", "|---|---|---|---|---|---|"]
     for r in p["step_backends"]:

@@ -90,3 +90,20 @@ def test_exact_step_given_previous_matches_exact_sequence():
     a = allocate(prob, "penalty", w=50, horizon="step")
     Vstar = paper.exact_step_given_previous(prob, a.forces, 50)
     np.testing.assert_allclose(Vstar, a.V_t(50), rtol=1e-7)
+
+
+def test_growth_study_quick(tmp_path):
+    """``run_growth_benchmark`` measures every case and its table matches re-run allocations."""
+    from allocator import allocate
+
+    summary = paper.run_growth_benchmark(tmp_path, config=paper.BenchmarkConfig.quick(),
+                                         progress=False)
+    assert (tmp_path / "growth_full.md").is_file()
+    cases = summary["growth"]["cases"]
+    assert cases and all(c["status"] == "measured" for c in cases)
+    for c in cases:
+        if c["horizon"] == "trajectory":
+            assert c["gap"] <= paper.GROWTH_GAP_TOL
+            a = allocate(paper.load_problem(c["layout"], c["T"]), "penalty", w=c["w"],
+                         horizon="trajectory", gap_tol=paper.GROWTH_GAP_TOL)
+            assert a.V == pytest.approx(c["V"], rel=1e-7)

@@ -39,6 +39,10 @@ log = logging.getLogger(__name__)
 
 _CHUNK = 2048  # samples per block of the vectorised products (bounds temporaries)
 DELTA = 1e-10  # default dual regularisation (see solve_staged)
+REFINE_ALL_ENTRIES = 2e5
+"""Above this many rows (``T r``) every Newton direction gets 3 refinement steps; below, one
+step once the gap is under 1e-3 (measured: 2x2 at T = 10,000 certifies 2.5e-7 with the former,
+2e-6 with the latter; at T = 628 both reach 3e-10 and the latter is ~10 % faster)."""
 
 
 @dataclass(frozen=True)
@@ -602,9 +606,9 @@ def _solve_once(
     n_correctors: int = 2,
     dual_tol: float = 1e-7,
     delta: float = DELTA,
-    refine: int = 1,
+    refine: int | None = None,
     kernels: str = "auto",
-    refine_gap: float = 1e-3,
+    refine_gap: float | None = None,
     step_fraction: float = 0.99,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
@@ -629,6 +633,15 @@ def _solve_once(
         units). Residuals are always evaluated exactly, so it changes the path, not the
         answer; it keeps the normal equations accurate enough on long trajectories
         (``0`` gives the plain Mehrotra method).
+    refine, refine_gap : int, float or None
+        Iterative-refinement steps of the final direction of an iteration, applied once the
+        relative gap is below ``refine_gap``. ``None``: 3 and always for long problems
+        (``T r > REFINE_ALL_ENTRIES``), else 1 below a gap of 1e-3.
+    kernels : {"auto", "numba", "numpy"}
+        Linear algebra of leg-structured LPs: compiled kernels (block Cholesky) or numpy and
+        banded LAPACK (see :data:`KERNELS`).
+    step_fraction : float
+        Fraction of the step to the boundary taken each iteration.
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -642,6 +655,11 @@ def _solve_once(
         Objectives in N (times ``slp.objective_scale``).
     """
     t0 = time.perf_counter()
+    if refine is None or refine_gap is None:
+        # long problems lose accuracy in the normal equations: refine every direction more
+        big = slp.n_samples * slp.n_rows > REFINE_ALL_ENTRIES
+        refine = (3 if big else 1) if refine is None else refine
+        refine_gap = (np.inf if big else 1e-3) if refine_gap is None else refine_gap
     op = _operator(slp, kernels)
     e = np.ascontiguousarray(slp.e, dtype=float)
     c = np.ascontiguousarray(slp.c, dtype=float)
