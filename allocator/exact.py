@@ -258,7 +258,9 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
                     stage2="weighted")
         tb = time.perf_counter() - t0
         kw = {} if delta is None else {"delta": delta}
-        sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), **kw)
+        # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
+        # multipliers suffices, without the IPM's projection to exact dual feasibility
+        sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), certify=stage == 1, **kw)
         info = {"iterations": sol.iterations, "status": sol.status,
                 "solve_time": sol.solve_time, "build_time": tb}
         if sol.status == "infeasible":
@@ -304,7 +306,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
 
     t_start = time.perf_counter()
     pool = pending = None
-    if solver == "ipm" and PARALLEL_STAGES and _staged_entries(problem, kind, param) <= (
+    if solver == "ipm" and PARALLEL_STAGES and _staged_entries(problem) <= (
         PARALLEL_MAX_ENTRIES
     ):
         # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
@@ -363,7 +365,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
                       build_time, info)
 
 
-def _staged_entries(problem: AllocationProblem, kind: str, param: float) -> float:
+def _staged_entries(problem: AllocationProblem) -> float:
     """``T r p`` of the staged LP, without building it: ``r ~ 4 n + 2`` rows (force and
     difference pairs, plus bounds) and ``p = n - 4`` variables per sample."""
     n, T = problem.n_forces, problem.n_samples

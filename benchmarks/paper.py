@@ -254,7 +254,7 @@ def _growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
     # one-time costs of a fresh process (numba kernels loaded from their cache, or compiled)
     # are paid on a tiny problem first and reported apart
     t_jit = time.perf_counter()
-    allocate(load_problem("1x2", prefix=8), "penalty", w=w, horizon=horizon)
+    allocate(load_problem(layout, prefix=8), "penalty", w=w, horizon=horizon)
     t_jit = time.perf_counter() - t_jit
     base = _maxrss_mb()
     prob, t_build = _timed(load_problem, layout, T)

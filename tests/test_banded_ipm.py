@@ -291,3 +291,31 @@ def test_parallel_stages_equal_sequential(monkeypatch):
     assert a.certificate.gap <= 1e-7 and b.certificate.gap <= 1e-7
     assert rel(a.objective, b.objective) <= 1e-9
     np.testing.assert_allclose(a.forces, b.forces, atol=1e-6 * problem.force_scale)
+
+
+@needs_numba
+def test_compiled_elementwise_helpers_match_numpy_twins():
+    """Each fused IPM helper against the numpy formula used when numba is missing."""
+    rng = np.random.default_rng(7)
+    shape = (13, 9)
+    w, lam, D, rc, rp, Adz = (rng.random(shape) + 0.1 for _ in range(6))
+    dw, dl, q = (rng.standard_normal(shape) for _ in range(3))
+    B = banded_ipm
+    pairs = [
+        (B.step_lengths(w, dw, lam, dl), B._np_step_lengths(w, dw, lam, dl)),
+        (B.direction_rhs(D, rc, lam, rp), B._np_direction_rhs(D, rc, lam, rp)),
+        (B.direction_duals(D, Adz, q, rc, w, lam), B._np_direction_duals(D, Adz, q, rc, w, lam)),
+        (B.residual_stats(Adz, w, rp, lam), B._np_residual_stats(Adz, w, rp, lam)),
+        (B.affine_mu(w, dw, lam, dl, 0.3, 0.7), B._np_affine_mu(w, dw, lam, dl, 0.3, 0.7)),
+        (B.combined_target(w, lam, dw, dl, 0.2), B._np_combined_target(w, lam, dw, dl, 0.2)),
+        (B.corrector_target(w, dw, lam, dl, 0.5, 0.3, rc),
+         B._np_corrector_target(w, dw, lam, dl, 0.5, 0.3, rc)),
+        (B.advance(w, dw, 0.4), B._np_advance(w, dw, 0.4)),
+    ]
+    for fast, ref in pairs:
+        fast, ref = (x if isinstance(x, tuple) else (x,) for x in (fast, ref))
+        for u, v in zip(fast, ref, strict=True):
+            np.testing.assert_allclose(u, v, rtol=1e-13, atol=1e-15)
+    bad = dw.copy()
+    bad[0, 0] = np.nan
+    assert B.advance(w, bad, 0.4) is None and B._np_advance(w, bad, 0.4) is None

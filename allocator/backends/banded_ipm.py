@@ -556,11 +556,10 @@ def _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine: int = 0, x0=None):
     residual corrects. The regularisation bounds ``D`` by ``1 / delta`` and with it the
     rounding floor ``eps max(D) |dz|`` of the normal equations.
     """
-    fast = op.kind == "numba"
-    q = (direction_rhs if fast else _np_direction_rhs)(D, rc, lam, rp)
+    q = direction_rhs(D, rc, lam, rp)
     qy, qs = op.apply_t(q)
     dy, ds = _normal_solve(op, D, fac, -ry + qy, -rs + qs, refine, x0)
-    dl, dw = (direction_duals if fast else _np_direction_duals)(D, op.apply(dy, ds), q, rc, w, lam)
+    dl, dw = direction_duals(D, op.apply(dy, ds), q, rc, w, lam)
     return dy, ds, dw, dl
 
 
@@ -610,6 +609,7 @@ def _solve_once(
     kernels: str = "auto",
     refine_gap: float | None = None,
     step_fraction: float = 0.99,
+    certify: bool = True,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -642,6 +642,10 @@ def _solve_once(
         banded LAPACK (see :data:`KERNELS`).
     step_fraction : float
         Fraction of the step to the boundary taken each iteration.
+    certify : bool
+        Project the final multipliers to exact dual feasibility for ``dual_objective`` (two
+        extra factorisations). ``False`` leaves the raw LP dual value (``certified=False``);
+        callers that bound the optimum from ``lam`` themselves (weak duality) can skip it.
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -737,7 +741,7 @@ def _solve_once(
     if status != "optimal":
         ok = best["gap"] <= tol and best["pres"] <= tol and best["dres"] <= dual_tol
         status = "optimal" if ok else status
-    dual = _certified_dual(op, best["lam"], best["w"], e, c, cg)
+    dual = _certified_dual(op, best["lam"], best["w"], e, c, cg) if certify else -np.inf
     certified = bool(np.isfinite(dual))
     if certified and status != "optimal":
         pobj = float(np.sum(c * best["y"])) + cg * best["s"]
@@ -746,7 +750,8 @@ def _solve_once(
             status = "optimal"
     if not certified:
         dual = -float(np.sum(e * best["lam"]))
-        log.info("banded IPM: dual projection failed; dual objective is the raw LP dual value")
+        if certify:
+            log.info("banded IPM: dual projection failed; dual objective is the raw LP dual")
     return _finish(slp, t0, status, it, best, dual, certified, c, cg, best["lam"])
 
 
