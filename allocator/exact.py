@@ -258,6 +258,10 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
                     stage2="weighted")
         tb = time.perf_counter() - t0
         kw = {} if delta is None else {"delta": delta}
+        if stage == 1:
+            # stage 1 carries the certificate: refine every direction, for accurate multipliers
+            # (with the lighter default, 2x2 at w = 50 and 800 missed 1e-7: 1.7e-7, 8.6e-6)
+            kw.update(refine=3, refine_gap=np.inf)
         # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
         # multipliers suffices, without the IPM's projection to exact dual feasibility
         sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), certify=stage == 1, **kw)

@@ -435,7 +435,8 @@ def _run_performance(cfg: BenchmarkConfig, layouts: dict, rep, deadline) -> dict
                          linprog_status=f"not completed within {timeout:.0f} s" if
                          status == "timeout" else str(lin))
         out["lp"].append(entry)
-    rep("performance: trajectory target (2x2, w = 500, both stages), repeated")
+    rep(f"performance: trajectory target ({cfg.target_layout}, w = {cfg.perf_w:g}, both "
+        "stages), repeated")
     out["trajectory_target"] = _trajectory_target(cfg)
     layout = cfg.step_backend_layout
     rep(f"performance: step horizon DAQP vs HiGHS, {layout}")
