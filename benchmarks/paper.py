@@ -844,7 +844,8 @@ def _growth_md(summary: dict) -> str:
             f"Budget: {g['budget_s']:g} s for the whole study, {g['case_timeout_s']:g} s per "
             "case; a case whose extrapolated time exceeds what is left is not run and its "
             "estimate (from the largest measured case: time ~ T n^2 step, ~ T (n-4)^3 "
-            "trajectory; memory ~ T n^2 / T (n-4)^2) is shown in italics.", "",
+            "trajectory; memory ~ T n^2 / T (n-4)^2) is shown in italics. `mcpm bench growth` "
+            "measures every case without a budget (`growth_full.md`).", "",
             "| layout | n | T | horizon | status | build [s] | solve [s] | solve / sample [ms] |"
             " IPM iterations (stage 1+2) | stages in parallel | peak RSS delta [MB] |"
             " H [N] | U [N] | gap |",

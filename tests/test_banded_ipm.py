@@ -319,3 +319,24 @@ def test_compiled_elementwise_helpers_match_numpy_twins():
     bad = dw.copy()
     bad[0, 0] = np.nan
     assert B.advance(w, bad, 0.4) is None and B._np_advance(w, bad, 0.4) is None
+
+
+def test_kernel_choice_errors(monkeypatch):
+    """Forcing numba where it is missing is an error; without the override, numpy is used."""
+    slp = build_penalty_trajectory(make_problem(5, 8, seed=1), 10.0)
+    monkeypatch.setattr(banded_ipm, "LegKernelOperator", None)
+    monkeypatch.setenv("MCPM_IPM_KERNELS", "numba")
+    with pytest.raises(ImportError, match="numba"):
+        banded_ipm._operator(slp)
+    monkeypatch.delenv("MCPM_IPM_KERNELS")
+    assert banded_ipm._operator(slp).kind == "numpy"
+
+
+@needs_numba
+def test_block_factor_rejects_non_finite_normal_matrix():
+    slp = build_penalty_trajectory(make_problem(6, 8, seed=2), 10.0)
+    op = banded_ipm._operator(slp, "numba")
+    D = np.ones(slp.e.shape)
+    D[3, 4] = np.nan
+    with pytest.raises(banded_ipm.KernelNumericalError, match="not finite"):
+        op.factor(D)
