@@ -254,11 +254,11 @@ def _growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
     # one-time costs of a fresh process (numba kernels loaded from their cache, or compiled)
     # are paid on a tiny problem first and reported apart
     t_jit = time.perf_counter()
-    allocate(load_problem(layout, prefix=8), "penalty", w=w, horizon=horizon)
+    kw = {"solver": "ipm", "gap_tol": GROWTH_GAP_TOL} if horizon == "trajectory" else {}
+    allocate(load_problem(layout, prefix=8), "penalty", w=w, horizon=horizon, **kw)
     t_jit = time.perf_counter() - t_jit
     base = _maxrss_mb()
     prob, t_build = _timed(load_problem, layout, T)
-    kw = {"solver": "ipm", "gap_tol": GROWTH_GAP_TOL} if horizon == "trajectory" else {}
     a, t_solve = _timed(allocate, prob, "penalty", w=w, horizon=horizon, **kw)
     its = None
     if horizon == "trajectory":
