@@ -851,7 +851,7 @@ def _growth_md(summary: dict) -> str:
             " H [N] | U [N] | gap |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in g["cases"]:
-        meas = c["status"] == "measured"
+        meas = c["status"].startswith("measured")
         s = _f(c.get("solve_s"), ".2f")
         m = _f(c.get("peak_rss_delta_mb"), ".0f")
         per = (_f(1e3 * c["solve_s"] / c["T"], ".3f") if c.get("solve_s") is not None
