@@ -30,7 +30,8 @@ _JIT = dict(nogil=True, cache=True, fastmath=_FM, error_model="numpy")
 
 
 class KernelNumericalError(RuntimeError):
-    """The block Cholesky met a non-positive pivot at every regularisation tried."""
+    """The normal matrix is not finite, or the block Cholesky met a non-positive pivot at every
+    regularisation tried."""
 
 
 # ------------------------------------------------------------------------------- products

@@ -98,8 +98,18 @@ class StagedSolution:
 
 
 # ------------------------------------------------------------------------------ operator
-class _DenseOperator:
+class _NumpyFactor:
+    """``factor`` of the numpy operators: banded LAPACK Cholesky of their ``normal`` blocks."""
+
+    def factor(self, D: np.ndarray, reg: float = 1e-13) -> _Factor:
+        """Regularised factor of ``A^T D A`` (see :class:`_Factor`)."""
+        return _Factor(*self.normal(D), self.has_s, reg)
+
+
+class _DenseOperator(_NumpyFactor):
     """Products with ``A``, ``A^T`` and ``A^T D A`` of a :class:`StagedLP` (dense blocks)."""
+
+    kind = "numpy-dense"
 
     def __init__(self, slp: StagedLP):
         self.T, self.r, self.p = slp.G.shape
@@ -170,7 +180,7 @@ class _DenseOperator:
         return Md, Mo, k, kappa
 
 
-class _LegOperator:
+class _LegOperator(_NumpyFactor):
     r"""Products with ``A``, ``A^T``, ``A^T D A`` using a :class:`LegStructure`.
 
     Every ``x`` part of a row is ``a_ti`` (or ``b_ti``) times a row of :math:`C_{1,t}`
@@ -178,6 +188,8 @@ class _LegOperator:
     :math:`C_{1,t}^\top \operatorname{diag}(d) C_{1,t'}` with per-leg weights ``d``; the other
     columns ``q`` (``h``, ``u``) are kept dense (``nq = p - m`` of them).
     """
+
+    kind = "numpy"
 
     def __init__(self, slp: StagedLP):
         legs = slp.legs
@@ -287,17 +299,6 @@ def _legsum(X: np.ndarray, sel: np.ndarray) -> np.ndarray:
     """``X[t]^T sel`` for ``X`` (T, r, q), ``sel`` (r, n): one GEMM, result (T, q, n)."""
     T, r, q = X.shape
     return (X.transpose(0, 2, 1).reshape(T * q, r) @ sel).reshape(T, q, -1)
-
-
-def _factor(self, D: np.ndarray, reg: float = 1e-13) -> _Factor:
-    """Regularised factor of ``A^T D A`` (see :class:`_Factor`)."""
-    return _Factor(*self.normal(D), self.has_s, reg)
-
-
-_DenseOperator.factor = _factor
-_LegOperator.factor = _factor
-_DenseOperator.kind = "numpy-dense"
-_LegOperator.kind = "numpy"
 
 
 def _np_step_lengths(w, dw, lam, dl) -> tuple[float, float]:
