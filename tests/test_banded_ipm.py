@@ -340,3 +340,27 @@ def test_block_factor_rejects_non_finite_normal_matrix():
     D[3, 4] = np.nan
     with pytest.raises(banded_ipm.KernelNumericalError, match="not finite"):
         op.factor(D)
+
+
+def test_parallel_stage_two_failure_is_retried_in_sequence(monkeypatch, caplog):
+    """If the stage 2 solved beside stage 1 fails, it is solved again after stage 1."""
+    from allocator import allocate, exact
+    from allocator.errors import NotOptimalError
+
+    problem = make_problem(30, 12, seed=17)
+    real = exact._solve_stage
+    calls = []
+
+    def flaky(problem_, kind, param, stage, cap, *args, **kw):
+        calls.append((stage, cap))
+        if stage == 2 and cap is None:  # the parallel attempt (it has no cap yet)
+            raise NotOptimalError("ipm", "injected failure")
+        return real(problem_, kind, param, stage, cap, *args, **kw)
+
+    monkeypatch.setattr(exact, "PARALLEL_STAGES", True)
+    monkeypatch.setattr(exact, "_solve_stage", flaky)
+    with caplog.at_level("INFO", logger="allocator.exact"):
+        a = allocate(problem, "penalty", w=100.0, horizon="trajectory")
+    assert "injected failure" in caplog.text
+    assert [c for c in calls if c[0] == 2][-1][1] is not None  # retried with the cap
+    assert a.certificate.gap <= 1e-7
