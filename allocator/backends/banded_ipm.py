@@ -39,6 +39,13 @@ log = logging.getLogger(__name__)
 
 _CHUNK = 2048  # samples per block of the vectorised products (bounds temporaries)
 DELTA = 1e-10  # default dual regularisation (see solve_staged)
+FACTOR_REG = 1e-17
+"""Relative regularisation of the Newton systems' factor (on the Jacobi-scaled normal matrix,
+below rounding: in effect none until a pivot fails, when it is raised a hundredfold). The
+factor only preconditions the refinement of :func:`_kkt_refine`, and any larger value slows it
+on degenerate LPs: measured on 2x2 at T = 3,000, with ``1e-13`` each refinement step shrank
+the dual-equation residual by 0.75 only and the IPM stalled at a dual residual of 1e-6; with
+``1e-17``, by 1e-3 per step, and it stayed at 1e-14."""
 REFINE_ALL_ENTRIES = 2e5
 """Above this many rows (``T r``) every Newton direction gets 3 refinement steps; below, one
 step once the gap is under 1e-3 (measured: 2x2 at T = 10,000 certifies 2.5e-7 with the former,
@@ -547,7 +554,7 @@ def _certified_dual(
     return -float(np.sum(e * lam))
 
 
-def _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine: int = 0, x0=None):
+def _direction(op, D, fac, w, lam, rp, ry, rs, rc):
     """Newton direction for residuals ``rp``, ``(ry, rs)`` and complementarity ``rc``.
 
     Solves ``A dz + dw - delta dl = -rp``, ``A^T dl = -(ry, rs)``, ``W dl + Lam dw = -rc``
@@ -559,7 +566,7 @@ def _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine: int = 0, x0=None):
     """
     q = direction_rhs(D, rc, lam, rp)
     qy, qs = op.apply_t(q)
-    dy, ds = _normal_solve(op, D, fac, -ry + qy, -rs + qs, refine, x0)
+    dy, ds = fac.solve(-ry + qy, -rs + qs)
     dl, dw = direction_duals(D, op.apply(dy, ds), q, rc, w, lam)
     return dy, ds, dw, dl
 
@@ -569,11 +576,33 @@ def _steps(w, lam, d, eta: float = 1.0) -> tuple[float, float]:
     return min(1.0, eta * ap), min(1.0, eta * ad)
 
 
-def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine):
+def _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, steps: int):
+    r"""``steps`` iterative refinements of the direction ``d`` against the unreduced system.
+
+    The residuals of :math:`A\,dz + dw - \delta\,dl = -r_p`, :math:`A^\top dl = -r_d` and
+    :math:`W dl + \Lambda dw = -r_c` are computed without the scaling ``D`` and corrected by one
+    more solve through the normal equations each (:func:`_direction`). Refining the normal
+    equations instead (residual :math:`A^\top D A\,dz - r`) multiplies the rounding of
+    :math:`A\,dz` by ``D`` (up to ``1 / delta``); here the dual equation, which the next
+    iterate's dual residual inherits, is refined in its own units.
+    """
+    for _ in range(steps):
+        dy, ds, dw, dl = d
+        e1 = -rp - (op.apply(dy, ds) + dw - delta * dl)
+        ty, ts = op.apply_t(dl)
+        e2y, e2s = -ry - ty, -rs - ts
+        e3 = -rc - (w * dl + lam * dw)
+        c = _direction(op, D, fac, w, lam, -e1, -e2y, -e2s, -e3)
+        d = (dy + c[0], ds + c[1], dw + c[2], dl + c[3])
+    return d
+
+
+def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine, delta):
     """Mehrotra predictor-corrector plus Gondzio centrality correctors.
 
     The directions are computed without refinement; the final one is refined ``refine``
-    times against its combined complementarity target.
+    times against its combined complementarity target (:func:`_kkt_refine`; ``delta`` is the
+    dual regularisation in ``D``).
     """
     aff = _direction(op, D, fac, w, lam, rp, ry, rs, w * lam)
     ap, ad = _steps(w, lam, aff)
@@ -595,7 +624,7 @@ def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine):
             break
         d, rc, ap, ad = nd, nrc, nap, nad
     if refine:
-        d = _direction(op, D, fac, w, lam, rp, ry, rs, rc, refine, x0=(d[0], d[1]))
+        d = _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, refine)
     return d, sigma
 
 
@@ -724,9 +753,11 @@ def _solve_once(
             if len(pres_hist) > 2 and pres > tol and pres > 0.5 * pres_hist[-3]:
                 delta *= 0.01
             D = lam / (w + delta * lam)
-            fac = op.factor(D)
+            fac = op.factor(D, reg=FACTOR_REG)
             nref = refine if gap < refine_gap or pres > 1e-6 else 0
-            d, sigma = _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, nref)
+            d, sigma = _search_direction(
+                op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, nref, delta
+            )
             eta = step_fraction
             ap, ad = _steps(w, lam, d, eta)
             log.debug("    sigma %.2e  ap %.3f  ad %.3f", sigma, ap, ad)

@@ -308,16 +308,14 @@ def _mutation_bound(problem: AllocationProblem, K: float | None, fs: float):
     return bound
 
 
-def _soft_cap_rows(
-    rows: _Rows, G: np.ndarray, a: float, cap_scaled: float, p: int, M: float
-) -> None:
-    r"""Stage-2 cap as an exact penalty: ``a V_t - a sigma <= a cap`` and ``-M sigma <= 0``.
+def _soft_cap_rows(rows: _Rows, G: np.ndarray, cap_scaled: float, p: int, M: float) -> None:
+    r"""Stage-2 cap as an exact penalty: ``V_t - sigma <= cap`` and ``-M sigma <= 0``.
 
-    ``G`` (T, 1, p) holds ``a V_t``; ``sigma`` is the LP's global scalar. The sign row is
+    ``G`` (T, 1, p) holds ``V_t``; ``sigma`` is the LP's global scalar. The sign row is
     scaled by ``M`` so that its multiplier is O(1).
     """
     T = G.shape[0]
-    rows.add(G, np.full((T, 1), a * cap_scaled), g=np.full((T, 1), -a))
+    rows.add(G, np.full((T, 1), cap_scaled), g=np.full((T, 1), -1.0))
     Gs = np.zeros((T, 1, p))
     gs = np.zeros((T, 1))
     gs[0, 0] = -M
@@ -326,23 +324,28 @@ def _soft_cap_rows(
     rows.add(Gs, es, g=gs)
 
 
-def _coupling_rows(rows: _Rows, G: np.ndarray, a: float, form: str | None, cap, M, fs: float):
-    """The rows that tie ``a V_t`` (``G``, (T, 1, p)) to the global scalar or to the cap.
+def _coupling_rows(rows: _Rows, G: np.ndarray, form: str | None, cap, M, fs: float):
+    """The rows that tie ``V_t`` (``G``, (T, 1, p)) to the global scalar or to the cap.
 
-    ``form`` is ``None`` (stage 1: ``a V_t <= a S``), ``"weighted"`` (the same rows, ``S`` weighed
+    ``form`` is ``None`` (stage 1: ``V_t <= S``), ``"weighted"`` (the same rows, ``S`` weighed
     by ``M``), ``"soft"`` or ``"hard"`` (see the builders). Returns ``(c_glob, objective_scale)``.
+
+    The rows are not normalised (e.g. by ``1 + w``): the interior-point method measures its
+    primal residual in the rows' own units, and a residual ``r`` of a row divided by ``1 + w``
+    is a violation ``(1 + w) r`` of ``V_t <= S`` (measured: 2x2 at T = 10,000, w = 500, the
+    normalised row stalled at ``r = 1.8e-10``, a relative error of 1e-7 in ``V``).
     """
     T = G.shape[0]
     if form is None:
-        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
+        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
         return 1.0, fs
     if form == "hard":
-        rows.add(G, np.full((T, 1), a * cap / fs))
+        rows.add(G, np.full((T, 1), cap / fs))
         return None, fs * T
     if form == "soft":
-        _soft_cap_rows(rows, G, a, cap / fs, G.shape[2], M)
+        _soft_cap_rows(rows, G, cap / fs, G.shape[2], M)
     else:
-        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -a))
+        rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
     return float(M), fs * T
 
 
@@ -445,19 +448,18 @@ def build_penalty_trajectory(
     if mb is not None:
         _difference_rows(rows, c2, C1, p, mb, None)
     _bound_rows(rows, problem, c2, C1, p, fs)
-    # the coupling row (h_t + w u_t <= S or cap), divided by 1 + w
-    a = 1.0 / (1.0 + w)
+    # the coupling row h_t + w u_t <= S (or cap)
     G = np.zeros((T, 1, p))
-    G[:, 0, h_col] = a
+    G[:, 0, h_col] = 1.0
     if has_u:
-        G[:, 0, u_col] = a * w
+        G[:, 0, u_col] = w
     c = np.zeros((T, p))
     form = _stage2_form(stage, stage2, cap_penalty)
     if stage == 2:
         c[:, h_col] = 1.0 / T
         if has_u:
             c[:, u_col] = w / T
-    c_glob, obj_scale = _coupling_rows(rows, G, a, form, cap, cap_penalty, fs)
+    c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
     G, F, g, e, legs = rows.stack(C1)
     meta = {
         "stage2": form,
@@ -526,7 +528,7 @@ def build_constrained_trajectory(
     form = _stage2_form(stage, stage2, cap_penalty)
     if stage == 2:
         c[:, h_col] = 1.0 / T
-    c_glob, obj_scale = _coupling_rows(rows, G, 1.0, form, cap, cap_penalty, fs)
+    c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
     G, F, g, e, legs = rows.stack(C1)
     meta = {
         "stage2": form,
