@@ -54,7 +54,11 @@ IPM_RETRY_DELTAS = (None, 1e-8, 1e-12)
 """Dual regularisations of the banded IPM tried in turn until stage 1 is certified (``None``:
 its default). The IPM's end game is sensitive to it; each retry costs one stage-1 solve."""
 STAGE2_PENALTY = CAP_PENALTY
-"""Weight ``M`` of the stage-1 objective in the exact-penalty stage 2 (raised x100 if short)."""
+"""Weight ``M`` of the stage-1 objective in the exact-penalty stage 2 per
+``STAGE2_PENALTY_SAMPLES`` samples (see :func:`stage2_penalty`)."""
+STAGE2_PENALTY_SAMPLES = 600
+STAGE2_PENALTY_RETRIES = (10.0, 100.0)
+"""Factors by which ``M`` is raised, in turn, while stage 2 lets ``V`` rise above the cap."""
 PARALLEL_STAGES = True
 """With the banded IPM, solve the weighted stage 2 (``min M S + mean_t V_t``, which does not need
 the stage-1 value) in a second thread while stage 1 runs. Its compiled kernels release the GIL,
@@ -63,6 +67,21 @@ PARALLEL_MAX_ENTRIES = 4e7
 """Largest ``T r p`` (samples x rows x variables per sample of the staged LP) solved with both
 stages at once: above it the stages run in sequence, which halves the peak memory (measured:
 2x2 at T = 10,000, ``T r p = 2e7``: 1.5 GB in parallel, 0.7 GB in sequence)."""
+
+
+def stage2_penalty(n_samples: int) -> float:
+    r"""Weight ``M`` of ``S`` in the exact-penalty stage 2 :math:`\min M S + \frac1T\sum_t V_t`.
+
+    The penalty is exact once ``M`` exceeds the multiplier ``y`` of the cap in the hard-cap
+    stage 2 (how much :math:`\frac1T\sum_t V_t` falls per unit the cap rises); below it stage 2
+    trades ``V`` for the mean and stops above the cap. ``y`` grows with the number of samples
+    (measured on 2x2, w = 500: between 300 and 1,000 at T = 1,500, 2,000 and 4,000 at 3,000,
+    1,000 and 10,000 at 10,000; 1x2 at T = 628, w = 30: 1,000 to 3,000), hence
+    ``M = STAGE2_PENALTY max(1, T / STAGE2_PENALTY_SAMPLES)``. A larger ``M`` costs accuracy of
+    the mean (the IPM's relative gap applies to ``M S``), so it is raised only on demand
+    (``STAGE2_PENALTY_RETRIES``).
+    """
+    return STAGE2_PENALTY * max(1.0, n_samples / STAGE2_PENALTY_SAMPLES)
 
 
 def _check_w(w) -> float:
@@ -316,7 +335,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
         # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
         pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
         pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
-                              STAGE2_PENALTY)
+                              stage2_penalty(problem.n_samples))
     first = None
     try:
         F1, dual1, info1, V1, delta = _stage_one(problem, kind, param, solver, gap_tol, values)
@@ -329,8 +348,10 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
     cap = V1 * (1.0 + STAGE2_TOLERANCE)
-    for penalty in (STAGE2_PENALTY, 100 * STAGE2_PENALTY):
-        if first is not None and penalty == STAGE2_PENALTY:
+    M = stage2_penalty(problem.n_samples)
+    tries = []  # (penalty, iterations) of every stage-2 solve
+    for penalty in (M, *(f * M for f in STAGE2_PENALTY_RETRIES)):
+        if first is not None and penalty == M:
             F, dual2, info2 = first
         else:
             F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol,
@@ -340,10 +361,12 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
                                   "forces satisfy it", info2["status"])
         if "bound" in info2:
             dual2 = info2.pop("bound")(V1, cap)
-        if values(F).max() <= cap * (1 + gap_tol):
+        tries.append((penalty, info2["iterations"]))
+        if values(F).max() <= cap:
             break
         _log.info("stage 2 let V rise above the stage-1 cap: penalty %g too small", penalty)
     info2["penalty"] = penalty
+    info2["tries"] = tries
     verify(problem, F, solver, gap_tol)
     V_t = values(F)
     V = float(V_t.max())

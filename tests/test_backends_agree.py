@@ -162,3 +162,22 @@ def test_step_allocator_recovers_when_daqp_cycles():
     r = alloc.step(prob.J[1], prob.b[1])
     np.testing.assert_allclose(r.forces, ref[1], atol=1e-9 * prob.force_scale)
     assert alloc.fallbacks == 0
+
+
+def test_stage2_penalty_is_raised_until_V_keeps_the_stage1_optimum(monkeypatch):
+    """With a stage-2 weight far below the cap's multiplier, stage 2 trades the peak for the
+    mean; the allocator must notice (V above the stage-1 cap) and re-solve with a larger one."""
+    import allocator.exact as exact
+
+    prob = random_problem(T=20, n=12, seed=6)
+    w = 100.0
+    ref = allocate(prob, "penalty", w=w, horizon="trajectory")
+    monkeypatch.setattr(exact, "STAGE2_PENALTY", 1e-6)
+    monkeypatch.setattr(exact, "STAGE2_PENALTY_RETRIES", (ref.info["stage2"]["penalty"] / 1e-6,))
+    traj = allocate(prob, "penalty", w=w, horizon="trajectory")
+    tries = traj.info["stage2"]["tries"]
+    assert [M for M, _ in tries] == [1e-6, ref.info["stage2"]["penalty"]]
+    V1 = traj.info["stage1"]["V"]
+    assert traj.V <= V1 * (1 + exact.STAGE2_TOLERANCE)
+    # the accepted stage 2 is the default one: same tie-break
+    assert traj.info["stage2"]["sum_V"] == pytest.approx(ref.info["stage2"]["sum_V"], rel=1e-7)
