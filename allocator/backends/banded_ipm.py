@@ -46,6 +46,9 @@ factor only preconditions the refinement of :func:`_kkt_refine`, and any larger 
 on degenerate LPs: measured on 2x2 at T = 3,000, with ``1e-13`` each refinement step shrank
 the dual-equation residual by 0.75 only and the IPM stalled at a dual residual of 1e-6; with
 ``1e-17``, by 1e-3 per step, and it stayed at 1e-14."""
+REFINE_FLOOR = 1e-14
+"""Refinement of a direction stops when its primal and dual equations hold to 1 % of the
+iterate's residuals or to this floor (relative to ``1 + |e|``, ``1 + |c|``; see _kkt_refine)."""
 REFINE_ALL_ENTRIES = 2e5
 """Above this many rows (``T r``) every Newton direction gets 3 refinement steps; below, one
 step once the gap is under 1e-3 (measured: 2x2 at T = 10,000 certifies 2.5e-7 with the former,
@@ -576,8 +579,8 @@ def _steps(w, lam, d, eta: float = 1.0) -> tuple[float, float]:
     return min(1.0, eta * ap), min(1.0, eta * ad)
 
 
-def _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, steps: int):
-    r"""``steps`` iterative refinements of the direction ``d`` against the unreduced system.
+def _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, steps: int, floors=(0.0, 0.0)):
+    r"""Up to ``steps`` iterative refinements of the direction ``d`` against the unreduced system.
 
     The residuals of :math:`A\,dz + dw - \delta\,dl = -r_p`, :math:`A^\top dl = -r_d` and
     :math:`W dl + \Lambda dw = -r_c` are computed without the scaling ``D`` and corrected by one
@@ -585,19 +588,27 @@ def _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, steps: int):
     equations instead (residual :math:`A^\top D A\,dz - r`) multiplies the rounding of
     :math:`A\,dz` by ``D`` (up to ``1 / delta``); here the dual equation, which the next
     iterate's dual residual inherits, is refined in its own units.
+
+    Refinement stops once the primal and dual equations hold to 1 % of the iterate's own
+    residuals ``rp``, ``(ry, rs)`` or to the absolute ``floors = (primal, dual)``, whichever is
+    larger: a full step then shrinks both residuals a hundredfold.
     """
+    p_ok = 0.01 * max(float(np.max(np.abs(rp), initial=0.0)), floors[0])
+    d_ok = 0.01 * max(float(np.max(np.abs(ry), initial=0.0)), abs(rs), floors[1])
     for _ in range(steps):
         dy, ds, dw, dl = d
         e1 = -rp - (op.apply(dy, ds) + dw - delta * dl)
         ty, ts = op.apply_t(dl)
         e2y, e2s = -ry - ty, -rs - ts
+        if float(np.max(np.abs(e1))) <= p_ok and max(float(np.max(np.abs(e2y))), abs(e2s)) <= d_ok:
+            break
         e3 = -rc - (w * dl + lam * dw)
         c = _direction(op, D, fac, w, lam, -e1, -e2y, -e2s, -e3)
         d = (dy + c[0], ds + c[1], dw + c[2], dl + c[3])
     return d
 
 
-def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine, delta):
+def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine, delta, floors):
     """Mehrotra predictor-corrector plus Gondzio centrality correctors.
 
     The directions are computed without refinement; the final one is refined ``refine``
@@ -624,7 +635,7 @@ def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine, 
             break
         d, rc, ap, ad = nd, nrc, nap, nad
     if refine:
-        d = _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, refine)
+        d = _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, refine, floors)
     return d, sigma
 
 
@@ -700,6 +711,7 @@ def _solve_once(
     cg = float(slp.c_glob) if slp.has_global else 0.0
     e_norm = 1.0 + float(np.max(np.abs(e)))
     c_norm = 1.0 + max(float(np.max(np.abs(c))), abs(cg))
+    floors = (REFINE_FLOOR * e_norm, REFINE_FLOOR * c_norm)  # of the refinement's residuals
     status, it = "max_iter", 0
     best: dict | None = None  # the iterate with the smallest max(gap, pres, dres)
     stall = 0
@@ -756,7 +768,7 @@ def _solve_once(
             fac = op.factor(D, reg=FACTOR_REG)
             nref = refine if gap < refine_gap or pres > 1e-6 else 0
             d, sigma = _search_direction(
-                op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, nref, delta
+                op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, nref, delta, floors
             )
             eta = step_fraction
             ap, ad = _steps(w, lam, d, eta)
