@@ -168,9 +168,9 @@ def test_dense_operator_matches_structured():
     rng = np.random.default_rng(0)
     # extra couplings of the non-null-space columns to the previous sample (Fq != 0)
     m = slp.n_null
-    F = slp.F.copy()
-    F[1:, :5, m:] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
-    slp_fq = dataclasses.replace(slp, F=F)
+    Fq = slp.Fq.copy()
+    Fq[1:, :5] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
+    slp_fq = dataclasses.replace(slp, Fq=Fq)
     for lp in (slp, slp_fq):
         dense, legs = banded_ipm._DenseOperator(lp), banded_ipm._LegOperator(lp)
         y = rng.standard_normal((lp.n_samples, lp.n_vars))
@@ -181,9 +181,34 @@ def test_dense_operator_matches_structured():
         for u, v in zip(dense.normal(lam), legs.normal(lam), strict=True):
             np.testing.assert_allclose(u, v, atol=1e-11)
     # the dense path (no structure hint) solves to the same optimum
-    plain = dataclasses.replace(slp, legs=None)
+    plain = slp.dense()
     a, b = solve_staged(slp), solve_staged(plain)
     assert a.status == b.status == "optimal"
+    assert rel(a.objective, b.objective) <= REL
+
+
+def test_compact_blocks_are_the_force_and_mutation_rows():
+    """The full blocks rebuilt from the compact storage (leg structure + stored columns) read,
+    row by row, the forces and their differences: rows ``tau_t - h_t`` and
+    ``tau_t - tau_(t-1) - u_t`` evaluated from ``staged_forces`` (independent of the blocks)."""
+    problem = make_problem(12, 12, seed=21, limits=True)
+    slp = build_penalty_trajectory(problem, 40.0)
+    n, fs, m = problem.n_forces, slp.force_scale, slp.n_null
+    assert slp.Gq.shape == (slp.n_samples, slp.n_rows, slp.n_vars - m)
+    G, F = slp.G, slp.F
+    assert G.shape == F.shape == (slp.n_samples, slp.n_rows, slp.n_vars)
+    rng = np.random.default_rng(3)
+    y = rng.standard_normal((slp.n_samples, slp.n_vars))
+    Ay = np.einsum("trp,tp->tr", G, y)
+    Ay[1:] += np.einsum("trp,tp->tr", F[1:], y[:-1])
+    tau = (staged_forces(problem, slp, y) - problem.least_norm) / fs  # C1 x
+    h, u = y[:, slp.meta["h_col"]], y[:, slp.meta["u_col"]]
+    np.testing.assert_allclose(Ay[:, :n], tau - h[:, None], atol=1e-12)
+    np.testing.assert_allclose(Ay[:, n : 2 * n], -tau - h[:, None], atol=1e-12)
+    np.testing.assert_allclose(Ay[1:, 2 * n : 3 * n], tau[1:] - tau[:-1] - u[1:, None], atol=1e-12)
+    np.testing.assert_allclose(Ay[0, 2 * n : 4 * n], 0.0)  # no difference at the first sample
+    # and the dense copy solves to the same optimum as the compact one
+    a, b = solve_staged(slp), solve_staged(slp.dense())
     assert rel(a.objective, b.objective) <= REL
 
 
@@ -228,10 +253,10 @@ def test_compiled_kernels_match_dense_operator():
     rng = np.random.default_rng(2)
     slp = build_penalty_trajectory(problem, 80.0)
     m = slp.n_null
-    F = slp.F.copy()
-    F[1:, :5, m:] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
+    Fq = slp.Fq.copy()
+    Fq[1:, :5] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
     cons = build_constrained_trajectory(problem, 30.0, stage=2, cap=1e4)
-    for lp in (slp, dataclasses.replace(slp, F=F), cons):
+    for lp in (slp, dataclasses.replace(slp, Fq=Fq), cons):
         dense, fast = banded_ipm._DenseOperator(lp), banded_ipm._operator(lp, "numba")
         assert fast.kind == "numba"
         y = rng.standard_normal((lp.n_samples, lp.n_vars))

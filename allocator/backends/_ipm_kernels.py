@@ -462,7 +462,7 @@ class LegKernelOperator:
 
     def __init__(self, slp):
         legs = slp.legs
-        self.T, self.r, self.p = slp.G.shape
+        self.T, self.r, self.p = slp.n_samples, slp.n_rows, slp.n_vars
         self.m = slp.n_null
         self.has_s = slp.has_global
         self.C1 = np.ascontiguousarray(legs.basis, dtype=float)
@@ -472,9 +472,9 @@ class LegKernelOperator:
         self.a = np.ascontiguousarray(np.where(ok, legs.a, 0.0), dtype=float)
         self.b = np.ascontiguousarray(np.where(ok, legs.b, 0.0), dtype=float)
         self.b[0] = 0.0
-        Gq = slp.G[:, :, self.m :]
+        Gq = slp.Gq
         self.GqT = np.ascontiguousarray(Gq.transpose(0, 2, 1), dtype=float)
-        self.Fq = np.ascontiguousarray(slp.F[:, :, self.m :], dtype=float)
+        self.Fq = np.ascontiguousarray(slp.Fq, dtype=float)
         has_fq = bool(np.any(self.Fq))
         self.g = np.ascontiguousarray(slp.g if self.has_s else np.zeros((self.T, self.r)))
         self.C1T = np.ascontiguousarray(self.C1.transpose(0, 2, 1))

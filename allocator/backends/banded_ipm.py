@@ -122,13 +122,15 @@ class _DenseOperator(_NumpyFactor):
     kind = "numpy-dense"
 
     def __init__(self, slp: StagedLP):
-        self.T, self.r, self.p = slp.G.shape
+        G, F = slp.G, slp.F  # full blocks (built from the leg structure if there is one)
+        self.T, self.r, self.p = G.shape
         self.has_s = slp.has_global
-        self.G = np.ascontiguousarray(slp.G)
-        self.GT = np.ascontiguousarray(slp.G.transpose(0, 2, 1))
+        self.G = np.ascontiguousarray(G)
+        self.GT = np.ascontiguousarray(G.transpose(0, 2, 1))
         # rows that ever couple to the previous sample / to s
-        self.fr = np.flatnonzero(np.any(slp.F != 0, axis=(0, 2)))
-        self.F = np.ascontiguousarray(slp.F[:, self.fr, :])
+        self.fr = np.flatnonzero(np.any(F != 0, axis=(0, 2)))
+        self.F = np.ascontiguousarray(F[:, self.fr, :])
+        del G, F
         self.GFT = np.ascontiguousarray(self.GT[:, :, self.fr])
         self.FT = np.ascontiguousarray(self.F.transpose(0, 2, 1))
         self.gr = np.flatnonzero(np.any(slp.g != 0, axis=0)) if self.has_s else np.zeros(0, int)
@@ -203,7 +205,7 @@ class _LegOperator(_NumpyFactor):
 
     def __init__(self, slp: StagedLP):
         legs = slp.legs
-        self.T, self.r, self.p = slp.G.shape
+        self.T, self.r, self.p = slp.n_samples, slp.n_rows, slp.n_vars
         self.m = slp.n_null
         self.has_s = slp.has_global
         T, n, m = legs.basis.shape
@@ -215,12 +217,12 @@ class _LegOperator(_NumpyFactor):
         self.sel[np.flatnonzero(leg >= 0), leg[leg >= 0]] = 1.0
         self.a = np.where(leg >= 0, legs.a, 0.0)
         self.b = np.where(leg >= 0, legs.b, 0.0)
-        self.Gq = np.ascontiguousarray(slp.G[:, :, m:])
+        self.Gq = np.ascontiguousarray(slp.Gq)
         nq = self.Gq.shape[2]
         self.GqGq = np.ascontiguousarray(
             (self.Gq[:, :, :, None] * self.Gq[:, :, None, :]).reshape(T, self.r, nq * nq)
         )
-        Fq = slp.F[:, :, m:]
+        Fq = slp.Fq
         self.has_fq = bool(np.any(Fq))
         self.Fq = np.ascontiguousarray(Fq) if self.has_fq else None
         self.g = np.ascontiguousarray(slp.g) if self.has_s else None

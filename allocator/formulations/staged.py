@@ -17,6 +17,7 @@ Per-sample variables ``y_t = (x_t, h_t[, u_t])`` with ``x_t`` in :math:`R^m` (``
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,10 +68,16 @@ class StagedLP:
     r"""A block-banded LP :math:`\min \sum_t c_t^\top y_t + c_{glob} s` s.t.
     :math:`G_t y_t + F_t y_{t-1} + g_t s \le e_t`.
 
+    The blocks ``G``, ``F`` are stored compactly: with a :class:`LegStructure` their first
+    ``n_null`` columns (the null-space coordinates ``x_t``) are implied by it and only the other
+    columns are kept (``Gq``, ``Fq``); without one, ``Gq``, ``Fq`` are the whole blocks. The full
+    blocks are built on demand (properties ``G``, ``F``; ``T r p`` floats each).
+
     Attributes
     ----------
-    G, F : (T, r, p)
-        Row blocks on ``y_t`` and ``y_(t-1)`` (``F[0] = 0``). Dimensionless (scaled units).
+    Gq, Fq : (T, r, p - n_null) or (T, r, p)
+        Stored columns of the row blocks on ``y_t`` and ``y_(t-1)`` (``Fq[0] = 0``):
+        the last ``p - n_null`` with a leg structure, all ``p`` without. Dimensionless.
     g : (T, r)
         Column of the global scalar ``s`` (zeros when there is none).
     e : (T, r)
@@ -88,11 +95,11 @@ class StagedLP:
     meta : dict
         Formulation details (kind, stage, weight or bound, column roles).
     legs : LegStructure or None
-        Optional structure hint (see :class:`LegStructure`), set by the builders.
+        The rows' ``x`` parts (see :class:`LegStructure`), set by the builders.
     """
 
-    G: np.ndarray
-    F: np.ndarray
+    Gq: np.ndarray
+    Fq: np.ndarray
     g: np.ndarray
     e: np.ndarray
     c: np.ndarray
@@ -104,29 +111,71 @@ class StagedLP:
     legs: LegStructure | None = field(default=None, compare=False)
 
     def __post_init__(self):
-        T, r, p = self.G.shape
-        if self.F.shape != (T, r, p):
-            raise ValueError(f"F must have shape {(T, r, p)}, got {self.F.shape}")
+        T, r, k = self.Gq.shape
+        if self.Fq.shape != (T, r, k):
+            raise ValueError(f"Fq must have shape {(T, r, k)}, got {self.Fq.shape}")
+        p = self.n_vars
         for name, shape in (("g", (T, r)), ("e", (T, r)), ("c", (T, p))):
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {getattr(self, name).shape}")
-        if np.any(self.F[0]):
+        if self.legs is not None:
+            legs = self.legs
+            if legs.basis.shape[::2] != (T, self.n_null) or legs.leg.shape != (r,):
+                raise ValueError("the leg structure does not match the blocks")
+            if legs.a.shape != (T, r) or legs.b.shape != (T, r):
+                raise ValueError(f"legs.a and legs.b must have shape {(T, r)}")
+            if np.any(legs.b[0][legs.leg >= 0]):
+                raise ValueError("legs.b[0] must be zero (no sample before the first)")
+        if np.any(self.Fq[0]):
             raise ValueError("F[0] must be zero (no sample before the first)")
 
     @property
     def n_samples(self) -> int:
         """``T``."""
-        return self.G.shape[0]
+        return self.Gq.shape[0]
 
     @property
     def n_rows(self) -> int:
         """``r``: inequalities per sample."""
-        return self.G.shape[1]
+        return self.Gq.shape[1]
 
     @property
     def n_vars(self) -> int:
         """``p``: variables per sample."""
-        return self.G.shape[2]
+        return self.Gq.shape[2] + (self.n_null if self.legs is not None else 0)
+
+    @property
+    def G(self) -> np.ndarray:
+        """Full row blocks on ``y_t``, ``(T, r, p)`` (built on demand)."""
+        return self._full(self.Gq, previous=False)
+
+    @property
+    def F(self) -> np.ndarray:
+        """Full row blocks on ``y_(t-1)``, ``(T, r, p)`` (built on demand; ``F[0] = 0``)."""
+        return self._full(self.Fq, previous=True)
+
+    def _full(self, q: np.ndarray, previous: bool) -> np.ndarray:
+        if self.legs is None:
+            return q
+        legs = self.legs
+        T, r, _ = q.shape
+        m = self.n_null
+        out = np.zeros((T, r, self.n_vars))
+        out[:, :, m:] = q
+        rows = np.flatnonzero(legs.leg >= 0)
+        coef = legs.b if previous else legs.a
+        basis = legs.basis[:, legs.leg[rows], :]  # (T, k, m)
+        if previous:
+            out[1:, rows, :m] = coef[1:, rows, None] * basis[:-1]
+        else:
+            out[:, rows, :m] = coef[:, rows, None] * basis
+        return out
+
+    def dense(self) -> StagedLP:
+        """The same LP with full blocks and no leg structure (for generic solvers, tests)."""
+        if self.legs is None:
+            return self
+        return dataclasses.replace(self, Gq=self.G, Fq=self.F, legs=None)
 
     @property
     def has_global(self) -> bool:
@@ -138,19 +187,20 @@ class StagedLP:
 
         All-zero padding rows are dropped. Assembly is vectorised (COO -> CSC).
         """
-        T, r, p = self.G.shape
+        G, F = self.G, self.F
+        T, r, p = G.shape
         N = T * p + (1 if self.has_global else 0)
         rows = np.arange(T * r).reshape(T, r)
         cols = np.arange(T * p).reshape(T, p)
         parts_i, parts_j, parts_v = [], [], []
-        ti, ri, pi = np.nonzero(self.G)
+        ti, ri, pi = np.nonzero(G)
         parts_i.append(rows[ti, ri])
         parts_j.append(cols[ti, pi])
-        parts_v.append(self.G[ti, ri, pi])
-        ti, ri, pi = np.nonzero(self.F)
+        parts_v.append(G[ti, ri, pi])
+        ti, ri, pi = np.nonzero(F)
         parts_i.append(rows[ti, ri])
         parts_j.append(cols[ti - 1, pi])
-        parts_v.append(self.F[ti, ri, pi])
+        parts_v.append(F[ti, ri, pi])
         if self.has_global:
             ti, ri = np.nonzero(self.g)
             parts_i.append(rows[ti, ri])
@@ -187,10 +237,11 @@ class StagedLP:
 
 # ----------------------------------------------------------------------------- row blocks
 class _Rows:
-    """Accumulates row groups ``(G, F, g, e)`` of shape ``(T, k, p)`` / ``(T, k)``."""
+    """Accumulates row groups: stored columns ``(Gq, Fq)`` of shape ``(T, k, nq)``, ``(g, e)`` of
+    shape ``(T, k)`` and their ``x`` parts (``leg``, ``a``, ``b``; see :class:`LegStructure`)."""
 
-    def __init__(self, T: int, p: int):
-        self.T, self.p = T, p
+    def __init__(self, T: int, nq: int):
+        self.T, self.nq = T, nq
         self.G: list[np.ndarray] = []
         self.F: list[np.ndarray] = []
         self.g: list[np.ndarray] = []
@@ -199,11 +250,11 @@ class _Rows:
         self.a: list[np.ndarray] = []
         self.b: list[np.ndarray] = []
 
-    def add(self, G, e, F=None, g=None, leg=None, a=None, b=None) -> None:
+    def add(self, Gq, e, Fq=None, g=None, leg=None, a=None, b=None) -> None:
         """Add rows; ``leg``/``a``/``b`` describe their ``x`` parts (see LegStructure)."""
         k = e.shape[1]
-        self.G.append(G)
-        self.F.append(np.zeros((self.T, k, self.p)) if F is None else F)
+        self.G.append(Gq)
+        self.F.append(np.zeros((self.T, k, self.nq)) if Fq is None else Fq)
         self.g.append(np.zeros((self.T, k)) if g is None else g)
         self.e.append(e)
         self.leg.append(np.full(k, -1) if leg is None else np.asarray(leg))
@@ -211,13 +262,7 @@ class _Rows:
         self.b.append(np.zeros((self.T, k)) if b is None else b)
 
     def stack(self, basis: np.ndarray):
-        # concatenate one kind at a time and drop its parts: peak memory 1.5x, not 2x, of G, F
-        cat = []
-        for name in ("G", "F", "g", "e"):
-            parts = getattr(self, name)
-            setattr(self, name, None)
-            cat.append(np.concatenate(parts, axis=1))
-            parts.clear()
+        cat = [np.concatenate(getattr(self, name), axis=1) for name in ("G", "F", "g", "e")]
         legs = LegStructure(
             basis,
             np.concatenate(self.leg),
@@ -227,13 +272,12 @@ class _Rows:
         return (*cat, legs)
 
 
-def _pad(rows: np.ndarray, G: np.ndarray, e: np.ndarray, F: np.ndarray | None, a, b):
+def _pad(rows: np.ndarray, Gq: np.ndarray, e: np.ndarray, a, b=None):
     """Turn the rows where ``rows`` (T, k) is true into all-zero padding rows (``e = 1``)."""
     if rows.any():
-        G[rows] = 0.0
+        Gq[rows] = 0.0
         a[rows] = 0.0
-        if F is not None:
-            F[rows] = 0.0
+        if b is not None:
             b[rows] = 0.0
         e = np.where(rows, _PAD_RHS, e)
     return e
@@ -244,58 +288,53 @@ def _scaled_split(problem: AllocationProblem):
     return problem.least_norm / fs, problem.null_basis, fs
 
 
-def _force_rows(rows: _Rows, c2, C1, p: int, col: int) -> None:
-    r"""``±(c2 + C1 x) - h <= 0`` (``col`` = column of ``h``)."""
-    T, n, m = C1.shape
+def _force_rows(rows: _Rows, c2, C1, nq: int, col: int) -> None:
+    r"""``±(c2 + C1 x) - h <= 0`` (``col`` = stored column of ``h``)."""
+    T, n, _ = C1.shape
     for sign in (1.0, -1.0):
-        G = np.zeros((T, n, p))
-        G[:, :, :m] = sign * C1
-        G[:, :, col] = -1.0
-        rows.add(G, -sign * c2, leg=np.arange(n), a=np.full((T, n), sign))
+        Gq = np.zeros((T, n, nq))
+        Gq[:, :, col] = -1.0
+        rows.add(Gq, -sign * c2, leg=np.arange(n), a=np.full((T, n), sign))
 
 
 def _difference_rows(
-    rows: _Rows, c2, C1, p: int, bound: np.ndarray | None, u_col: int | None
+    rows: _Rows, c2, C1, nq: int, bound: np.ndarray | None, u_col: int | None
 ) -> None:
     r"""``±(tau_t - tau_(t-1)) - u_t <= bound_t`` for ``t >= 1``; padding at ``t = 0``.
 
-    ``bound``: ``(T, n)`` scaled (may be ``inf``) or ``None`` for zero; ``u_col`` the column of
-    ``u_t`` (or ``None``).
+    ``bound``: ``(T, n)`` scaled (may be ``inf``) or ``None`` for zero; ``u_col`` the stored
+    column of ``u_t`` (or ``None``).
     """
-    T, n, m = C1.shape
+    T, n, _ = C1.shape
     dc2 = np.zeros((T, n))
     dc2[1:] = c2[1:] - c2[:-1]
     for sign in (1.0, -1.0):
-        G = np.zeros((T, n, p))
-        F = np.zeros((T, n, p))
-        G[1:, :, :m] = sign * C1[1:]
-        F[1:, :, :m] = -sign * C1[:-1]
+        Gq = np.zeros((T, n, nq))
         e = -sign * dc2 + (0.0 if bound is None else bound)
         if u_col is not None:
-            G[1:, :, u_col] = -1.0
+            Gq[1:, :, u_col] = -1.0
         a = np.full((T, n), sign)
         b = np.full((T, n), -sign)
         pad = ~np.isfinite(e)
         pad[0] = True
-        e = _pad(pad, G, e, F, a, b)
-        rows.add(G, e, F=F, leg=np.arange(n), a=a, b=b)
+        e = _pad(pad, Gq, e, a, b)
+        rows.add(Gq, e, leg=np.arange(n), a=a, b=b)
 
 
-def _bound_rows(rows: _Rows, problem: AllocationProblem, c2, C1, p: int, fs: float) -> None:
+def _bound_rows(rows: _Rows, problem: AllocationProblem, c2, C1, nq: int, fs: float) -> None:
     """``lower <= tau <= upper`` where finite (only leg columns with some finite bound)."""
-    T, n, m = C1.shape
+    T, n, _ = C1.shape
     for lim, sign in ((problem.upper, 1.0), (problem.lower, -1.0)):
         if lim is None:
             continue
         legs = np.flatnonzero(np.isfinite(lim).any(axis=0))
         if legs.size == 0:
             continue
-        G = np.zeros((T, legs.size, p))
-        G[:, :, :m] = sign * C1[:, legs, :]
+        Gq = np.zeros((T, legs.size, nq))
         e = sign * (lim[:, legs] / fs - c2[:, legs])
         a = np.full((T, legs.size), sign)
-        e = _pad(~np.isfinite(e), G, e, None, a, None)
-        rows.add(G, e, leg=legs, a=a)
+        e = _pad(~np.isfinite(e), Gq, e, a)
+        rows.add(Gq, e, leg=legs, a=a)
 
 
 def _mutation_bound(problem: AllocationProblem, K: float | None, fs: float):
@@ -308,15 +347,15 @@ def _mutation_bound(problem: AllocationProblem, K: float | None, fs: float):
     return bound
 
 
-def _soft_cap_rows(rows: _Rows, G: np.ndarray, cap_scaled: float, p: int, M: float) -> None:
+def _soft_cap_rows(rows: _Rows, G: np.ndarray, cap_scaled: float, M: float) -> None:
     r"""Stage-2 cap as an exact penalty: ``V_t - sigma <= cap`` and ``-M sigma <= 0``.
 
-    ``G`` (T, 1, p) holds ``V_t``; ``sigma`` is the LP's global scalar. The sign row is
-    scaled by ``M`` so that its multiplier is O(1).
+    ``G`` (T, 1, nq) holds ``V_t`` (stored columns); ``sigma`` is the LP's global scalar. The
+    sign row is scaled by ``M`` so that its multiplier is O(1).
     """
     T = G.shape[0]
     rows.add(G, np.full((T, 1), cap_scaled), g=np.full((T, 1), -1.0))
-    Gs = np.zeros((T, 1, p))
+    Gs = np.zeros((T, 1, G.shape[2]))
     gs = np.zeros((T, 1))
     gs[0, 0] = -M
     es = np.full((T, 1), _PAD_RHS)
@@ -325,7 +364,8 @@ def _soft_cap_rows(rows: _Rows, G: np.ndarray, cap_scaled: float, p: int, M: flo
 
 
 def _coupling_rows(rows: _Rows, G: np.ndarray, form: str | None, cap, M, fs: float):
-    """The rows that tie ``V_t`` (``G``, (T, 1, p)) to the global scalar or to the cap.
+    """The rows that tie ``V_t`` (``G``, (T, 1, nq), stored columns) to the global scalar or to
+    the cap.
 
     ``form`` is ``None`` (stage 1: ``V_t <= S``), ``"weighted"`` (the same rows, ``S`` weighed
     by ``M``), ``"soft"`` or ``"hard"`` (see the builders). Returns ``(c_glob, objective_scale)``.
@@ -343,7 +383,7 @@ def _coupling_rows(rows: _Rows, G: np.ndarray, form: str | None, cap, M, fs: flo
         rows.add(G, np.full((T, 1), cap / fs))
         return None, fs * T
     if form == "soft":
-        _soft_cap_rows(rows, G, cap / fs, G.shape[2], M)
+        _soft_cap_rows(rows, G, cap / fs, M)
     else:
         rows.add(G, np.zeros((T, 1)), g=np.full((T, 1), -1.0))
     return float(M), fs * T
@@ -434,25 +474,26 @@ def build_penalty_trajectory(
     has_u = w > 0
     h_col, u_col = m, (m + 1 if has_u else None)
     p = m + 2 if has_u else m + 1
-    rows = _Rows(T, p)
-    _force_rows(rows, c2, C1, p, h_col)
+    nq, hq, uq = p - m, 0, 1  # stored columns (h_t, u_t) and their indices there
+    rows = _Rows(T, nq)
+    _force_rows(rows, c2, C1, nq, hq)
     if has_u:
-        _difference_rows(rows, c2, C1, p, None, u_col)
+        _difference_rows(rows, c2, C1, nq, None, uq)
         # u_0 has no difference rows: keep it >= 0 (it is bounded above by the V_0 row)
-        G = np.zeros((T, 1, p))
-        G[0, 0, u_col] = -1.0
+        G = np.zeros((T, 1, nq))
+        G[0, 0, uq] = -1.0
         e = np.full((T, 1), _PAD_RHS)
         e[0] = 0.0
         rows.add(G, e)
     mb = _mutation_bound(problem, None, fs)
     if mb is not None:
-        _difference_rows(rows, c2, C1, p, mb, None)
-    _bound_rows(rows, problem, c2, C1, p, fs)
+        _difference_rows(rows, c2, C1, nq, mb, None)
+    _bound_rows(rows, problem, c2, C1, nq, fs)
     # the coupling row h_t + w u_t <= S (or cap)
-    G = np.zeros((T, 1, p))
-    G[:, 0, h_col] = 1.0
+    G = np.zeros((T, 1, nq))
+    G[:, 0, hq] = 1.0
     if has_u:
-        G[:, 0, u_col] = w
+        G[:, 0, uq] = w
     c = np.zeros((T, p))
     form = _stage2_form(stage, stage2, cap_penalty)
     if stage == 2:
@@ -460,7 +501,7 @@ def build_penalty_trajectory(
         if has_u:
             c[:, u_col] = w / T
     c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
-    G, F, g, e, legs = rows.stack(C1)
+    Gq, Fq, g, e, legs = rows.stack(C1)
     meta = {
         "stage2": form,
         "kind": "penalty",
@@ -472,7 +513,7 @@ def build_penalty_trajectory(
         "exact_penalty": form == "soft",
         "cap_scaled": None if cap is None else cap / fs,
     }
-    return StagedLP(G, F, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
+    return StagedLP(Gq, Fq, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
 
 
 def build_constrained_trajectory(
@@ -516,20 +557,20 @@ def build_constrained_trajectory(
     c2, C1, fs = _scaled_split(problem)
     T, n, m = C1.shape
     p, h_col = m + 1, m
-    rows = _Rows(T, p)
-    _force_rows(rows, c2, C1, p, h_col)
+    rows = _Rows(T, 1)
+    _force_rows(rows, c2, C1, 1, 0)
     mb = _mutation_bound(problem, None if np.isinf(K) else K, fs)
     if mb is not None:
-        _difference_rows(rows, c2, C1, p, mb, None)
-    _bound_rows(rows, problem, c2, C1, p, fs)
-    G = np.zeros((T, 1, p))
-    G[:, 0, h_col] = 1.0
+        _difference_rows(rows, c2, C1, 1, mb, None)
+    _bound_rows(rows, problem, c2, C1, 1, fs)
+    G = np.zeros((T, 1, 1))
+    G[:, 0, 0] = 1.0
     c = np.zeros((T, p))
     form = _stage2_form(stage, stage2, cap_penalty)
     if stage == 2:
         c[:, h_col] = 1.0 / T
     c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
-    G, F, g, e, legs = rows.stack(C1)
+    Gq, Fq, g, e, legs = rows.stack(C1)
     meta = {
         "stage2": form,
         "kind": "constrained",
@@ -541,7 +582,7 @@ def build_constrained_trajectory(
         "exact_penalty": form == "soft",
         "cap_scaled": None if cap is None else cap / fs,
     }
-    return StagedLP(G, F, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
+    return StagedLP(Gq, Fq, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
 
 
 def staged_forces(problem: AllocationProblem, slp: StagedLP, y: np.ndarray) -> np.ndarray:
