@@ -26,6 +26,7 @@ carries a :class:`~allocator.result.Certificate` (dual bound and relative gap). 
 from __future__ import annotations
 
 import logging
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -38,7 +39,14 @@ from .problem import AllocationProblem
 from .result import Allocation, Certificate, Status
 from .step import StepAllocator
 
-__all__ = ["allocate", "METHODS", "TRAJECTORY_SOLVERS", "STAGE2_TOLERANCE"]
+__all__ = [
+    "allocate",
+    "METHODS",
+    "TRAJECTORY_SOLVERS",
+    "STAGE2_TOLERANCE",
+    "stage2_penalty",
+    "stage_memory",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -63,10 +71,9 @@ PARALLEL_STAGES = True
 """With the banded IPM, solve the weighted stage 2 (``min M S + mean_t V_t``, which does not need
 the stage-1 value) in a second thread while stage 1 runs. Its compiled kernels release the GIL,
 so on two cores the stages overlap; the result is the same as in sequence."""
-PARALLEL_MAX_ENTRIES = 4e7
-"""Largest ``T r p`` (samples x rows x variables per sample of the staged LP) solved with both
-stages at once: above it the stages run in sequence, which halves the peak memory (measured:
-2x2 at T = 10,000, ``T r p = 2e7``: 1.5 GB in parallel, 0.7 GB in sequence)."""
+PARALLEL_MEMORY_FRACTION = 0.5
+"""Both stages are solved at once only if their estimated memory (:func:`stage_memory`, twice)
+fits in this fraction of the physical memory; otherwise in sequence, which halves the peak."""
 
 
 def stage2_penalty(n_samples: int) -> float:
@@ -329,9 +336,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
 
     t_start = time.perf_counter()
     pool = pending = None
-    if solver == "ipm" and PARALLEL_STAGES and _staged_entries(problem) <= (
-        PARALLEL_MAX_ENTRIES
-    ):
+    if solver == "ipm" and PARALLEL_STAGES and _parallel_fits(problem):
         # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
         pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
         pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
@@ -392,12 +397,28 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
                       build_time, info)
 
 
-def _staged_entries(problem: AllocationProblem) -> float:
-    """``T r p`` of the staged LP, without building it: ``r ~ 4 n + 2`` rows (force and
-    difference pairs, plus bounds) and ``p = n - 4`` variables per sample."""
+def stage_memory(problem: AllocationProblem) -> float:
+    """Estimated peak memory [bytes] of one banded-IPM stage: per sample about ``8 p^2`` floats of
+    normal-matrix blocks and factors, ``3 n m`` of null-space bases and ``30 r`` of row vectors
+    (``n`` legs, ``m = n - 6``, ``p = m + 2`` variables, ``r ~ (4 + bounds) n + 2`` rows).
+    Measured on 2x2 at T = 10,000: 54 kB per sample and stage; the estimate gives 59 kB."""
     n, T = problem.n_forces, problem.n_samples
-    bounds = sum(lim is not None for lim in (problem.lower, problem.upper))
-    return float(T) * ((4 + bounds) * n + 2) * (n - 4)
+    m = n - 6
+    p = m + 2
+    r = (4 + sum(lim is not None for lim in (problem.lower, problem.upper))) * n + 2
+    return 8.0 * T * (8 * p * p + 3 * n * m + 30 * r)
+
+
+def _physical_memory() -> float | None:
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):  # not POSIX, or not reported
+        return None
+
+
+def _parallel_fits(problem: AllocationProblem) -> bool:
+    total = _physical_memory() or 8e9
+    return 2.0 * stage_memory(problem) <= PARALLEL_MEMORY_FRACTION * total
 
 
 def _stage_one(problem, kind, param, solver, gap_tol, values):

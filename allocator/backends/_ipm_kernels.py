@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from scipy.linalg import blas as _blas
+from scipy.linalg import lapack as _lapack
 
 __all__ = ["LegKernelOperator", "BlockFactor", "KernelNumericalError"]
 
@@ -376,6 +378,45 @@ def _btchol(Md, Mo, sc, reg, L, WT):  # pragma: no cover - compiled
     return 0
 
 
+BLAS_MIN_BLOCK = 48
+"""Blocks of at least this size (``p``, variables per sample) are factored through LAPACK/BLAS
+(:func:`_btchol_blas`) rather than the compiled loops of :func:`_btchol`: measured on 6x6
+(``p = 212``), 2.6 s per factorisation with the loops."""
+
+
+def _btchol_blas(Md, Mo, sc, reg, L, WT):
+    """:func:`_btchol` with one ``dsyrk``, ``dpotrf`` and ``dtrsm`` per block (same contract).
+
+    For large blocks, where the ``O(p^3)`` work dominates the Python loop over samples. Each
+    call works in place on a Fortran view of the output buffers: ``L[t].T`` (its upper triangle
+    is the C-order lower factor) and ``WT[t].T`` (which is ``W_t`` in Fortran order), so
+    LAPACK and BLAS copy nothing.
+    """
+    T, p, _ = Md.shape
+    diag = np.arange(p)
+    for t in range(T):
+        st = sc[t]
+        np.multiply(Md[t], st[:, None] * st[None, :], out=L[t])  # lower triangle is used
+        L[t, diag, diag] += reg
+        M = L[t].T  # Fortran view: its upper triangle holds the block
+        if t > 0:
+            # W_t = (S_t Mo_t S_(t-1)) L_(t-1)^{-T}, then M <- M - W_t W_t^T
+            W = WT[t].T
+            np.multiply(Mo[t], st[:, None] * sc[t - 1][None, :], out=W)
+            U = L[t - 1].T  # upper factor L_(t-1)^T, Fortran order
+            W = _blas.dtrsm(1.0, U, W, side=1, lower=0, trans_a=0, diag=0, overwrite_b=1)
+            M = _blas.dsyrk(-1.0, W, beta=1.0, c=M, trans=0, lower=0, overwrite_c=1)
+            if not np.shares_memory(W, WT[t]):
+                WT[t] = W.T
+        c, info = _lapack.dpotrf(M, lower=0, clean=0, overwrite_a=1)
+        if info != 0:
+            bad = info < 0 or np.isnan(c[info - 1, info - 1])
+            return -1 if bad else t * p + info
+        if not np.shares_memory(c, L[t]):
+            L[t] = c.T
+    return 0
+
+
 @nb.njit(**_JIT)
 def _btsolve(L, WT, sc, rhs, out):  # pragma: no cover - compiled
     """``out = S (L L^T)^{-1} S rhs`` with ``S = diag(sc)`` (the scaled factor's inverse).
@@ -518,30 +559,41 @@ class LegKernelOperator:
         return Md, Mo, k, float(kappa)
 
     def factor(self, D: np.ndarray, reg: float = 1e-13) -> BlockFactor:
-        """Factor of ``A^T D A`` (the normal blocks live in buffers reused between calls)."""
-        return BlockFactor(*self.normal(D, _reuse=True), self.has_s, reg)
+        """Factor of ``A^T D A``.
+
+        The normal blocks and the factor live in buffers reused between calls (fresh memory
+        costs page faults: about 2 s per factorisation of 6x6, 450 MB, on the 2-core VM), so a
+        factor is valid only until the next call of ``factor`` on this operator.
+        """
+        if getattr(self, "_fbuf", None) is None:
+            self._fbuf = (np.empty((self.T, self.p, self.p)), np.empty((self.T, self.p, self.p)))
+        return BlockFactor(*self.normal(D, _reuse=True), self.has_s, reg, buffers=self._fbuf)
 
 
 class BlockFactor:
     """Regularised block Cholesky factor of the arrow matrix ``[[K, k], [k^T, kappa]]``.
 
     ``K`` is Jacobi-scaled to unit diagonal, so ``reg`` is relative; it is raised a
-    hundredfold while a pivot is not positive (at most 8 times).
+    hundredfold while a pivot is not positive (at most 8 times). ``buffers``: optional
+    ``(L, WT)`` arrays ``(T, p, p)`` to hold the factor (overwritten). Blocks of
+    ``BLAS_MIN_BLOCK`` or more are factored through LAPACK (:func:`_btchol_blas`).
     """
 
-    def __init__(self, Md, Mo, k, kappa, has_s: bool, reg: float = 1e-13):
+    def __init__(self, Md, Mo, k, kappa, has_s: bool, reg: float = 1e-13, buffers=None):
         T, p, _ = Md.shape
         self.shape = (T, p)
         diag = np.diagonal(Md, axis1=1, axis2=2)
         if not (np.isfinite(diag).all() and (diag > 0).any()):
             raise KernelNumericalError("normal matrix is not finite or has no positive diagonal")
         self.sc = np.ascontiguousarray(1.0 / np.sqrt(np.maximum(diag, 1e-30 * float(diag.max()))))
-        self.L = np.empty((T, p, p))
-        self.WT = np.empty((T, p, p))
+        if buffers is None:
+            buffers = (np.empty((T, p, p)), np.empty((T, p, p)))
+        self.L, self.WT = buffers  # (T, p, p) each, overwritten
         self.WT[0] = 0.0
         delta = reg
+        chol = _btchol_blas if p >= BLAS_MIN_BLOCK else _btchol
         for _ in range(8):
-            info = _btchol(Md, Mo, self.sc, delta, self.L, self.WT)
+            info = chol(Md, Mo, self.sc, delta, self.L, self.WT)
             if info == 0:
                 break
             if info < 0:
