@@ -389,3 +389,69 @@ def test_parallel_stage_two_failure_is_retried_in_sequence(monkeypatch, caplog):
     assert "injected failure" in caplog.text
     assert [c for c in calls if c[0] == 2][-1][1] is not None  # retried with the cap
     assert a.certificate.gap <= 1e-7
+
+
+def _block_tridiagonal(T: int, p: int, seed: int):
+    """Random symmetric positive definite block-tridiagonal blocks ``(Md, Mo)``, Jacobi scales."""
+    rng = np.random.default_rng(seed)
+    X = rng.standard_normal((T, p, p))
+    Md = X @ X.transpose(0, 2, 1) + 2.0 * p * np.eye(p)
+    Mo = np.zeros((T, p, p))
+    Mo[1:] = rng.standard_normal((T - 1, p, p))
+    sc = 1.0 / np.sqrt(np.diagonal(Md, axis1=1, axis2=2)).copy()
+    return Md, Mo, sc
+
+
+@needs_numba
+def test_blas_block_cholesky_matches_compiled_one_and_solves():
+    """The LAPACK/BLAS block Cholesky (large blocks) against the compiled loops and against a
+    dense solve of the assembled matrix; both report a failed pivot at the same place."""
+    from allocator.backends import _ipm_kernels as K
+
+    T, p = 5, K.BLAS_MIN_BLOCK + 2
+    Md, Mo, sc = _block_tridiagonal(T, p, seed=31)
+    out = {}
+    for name, chol in (("loops", K._btchol), ("blas", K._btchol_blas)):
+        L, WT = np.full((T, p, p), np.nan), np.zeros((T, p, p))
+        assert chol(Md, Mo, sc, 1e-17, L, WT) == 0
+        out[name] = (L, WT)
+    low = np.tril(np.ones((p, p), dtype=bool))
+    np.testing.assert_allclose(out["blas"][0][:, low], out["loops"][0][:, low], atol=1e-13)
+    np.testing.assert_allclose(out["blas"][1][1:], out["loops"][1][1:], atol=1e-13)
+    # solve M x = r through the BLAS factor, check against the assembled dense matrix
+    M = np.zeros((T * p, T * p))
+    for t in range(T):
+        M[t * p : (t + 1) * p, t * p : (t + 1) * p] = Md[t]
+        if t:
+            M[t * p : (t + 1) * p, (t - 1) * p : t * p] = Mo[t]
+            M[(t - 1) * p : t * p, t * p : (t + 1) * p] = Mo[t].T
+    r = np.random.default_rng(1).standard_normal((T, p))
+    x = np.empty((T, p))
+    K._btsolve(*out["blas"], sc, r, x)
+    np.testing.assert_allclose(M @ x.ravel(), r.ravel(), atol=1e-10)
+    # an indefinite block: both report the same first failing pivot (1-based, global index)
+    Md_bad = Md.copy()
+    Md_bad[3, 7, 7] = -1.0
+    fails = [chol(Md_bad, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p)))
+             for chol in (K._btchol, K._btchol_blas)]
+    assert fails[0] == fails[1] > 3 * p
+    Md_nan = Md.copy()
+    Md_nan[2, 5, 1] = np.nan
+    assert K._btchol_blas(Md_nan, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p))) == -1
+
+
+@needs_numba
+def test_large_blocks_solve_to_the_linprog_optimum():
+    """A layout with blocks of ``BLAS_MIN_BLOCK`` or more (54 legs: p = 50) goes through the
+    LAPACK/BLAS factor and reaches HiGHS's optimum of the same LP."""
+    from allocator.backends import _ipm_kernels as K
+
+    problem = make_problem(6, 54, seed=33)
+    slp = build_penalty_trajectory(problem, 60.0)
+    assert slp.n_vars >= K.BLAS_MIN_BLOCK
+    sol = solve_staged(slp)
+    assert sol.status == "optimal"
+    lp = slp.to_linear_program()
+    ref = linprog(lp.c, A_ub=lp.A_ub, b_ub=lp.b_ub, bounds=(None, None), method="highs")
+    assert ref.status == 0
+    assert rel(sol.objective, ref.fun * lp.objective_scale) <= REL

@@ -414,6 +414,9 @@ def _btchol_blas(Md, Mo, sc, reg, L, WT):
             return -1 if bad else t * p + info
         if not np.shares_memory(c, L[t]):
             L[t] = c.T
+    # OpenBLAS's dpotrf does not flag NaN pivots; a NaN anywhere reaches a diagonal
+    if not np.isfinite(np.diagonal(L, axis1=1, axis2=2)).all():
+        return -1
     return 0
 
 
