@@ -67,9 +67,8 @@ METHOD_LABELS = {
 }
 
 
-GROWTH_GAP_TOL = 1e-4
-"""Certified gap accepted for the trajectory rows of the growth study (library default 1e-7):
-the banded IPM's normal equations lose accuracy as T grows, the table shows the gap reached."""
+GROWTH_GAP_TOL = 1e-7
+"""Certified gap required of the trajectory rows of the growth study: the library default."""
 
 
 @dataclass(frozen=True)
@@ -837,9 +836,8 @@ def _growth_md(summary: dict) -> str:
     out += [f"Penalty allocation, w = {g['w']:g}; horizon step (DAQP per sample) and trajectory "
             "(banded IPM, both stages). Trajectory T > 628: the paper trajectory resampled "
             "(`paper_trajectory().resample(T)`). Time: build = resampling + inverse dynamics + "
-            "problem; solve = `allocate` wall clock. Trajectory rows accept a certified gap up "
-            f"to {GROWTH_GAP_TOL:g} (the library default is 1e-7; the gap column shows what was "
-            "certified: the banded IPM's normal equations lose accuracy as T grows).",
+            "problem; solve = `allocate` wall clock. Trajectory rows are certified to a gap of "
+            f"{GROWTH_GAP_TOL:g} (the library default; the gap column shows the gap reached).",
             f"Memory: {g['memory']}.",
             f"Budget: {g['budget_s']:g} s for the whole study, {g['case_timeout_s']:g} s per "
             "case; a case whose extrapolated time exceeds what is left is not run and its "
