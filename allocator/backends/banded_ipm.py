@@ -11,13 +11,19 @@ whose rows of sample ``t`` read :math:`G_t y_t + F_t y_{t-1} + g_t s`. Its dual 
 
 Each Mehrotra predictor-corrector iteration solves the normal equations
 :math:`A^\top D A\, \Delta z = r` with :math:`D = \Lambda W^{-1}`. Without the column of
-``s`` the matrix is block-tridiagonal (blocks ``p x p``); it is assembled vectorised into
-LAPACK lower banded storage (bandwidth ``2p - 1``) and factored with ``dpbtrf``. The column of
-``s`` (an arrow) is eliminated by a Schur complement: one extra right-hand side per
-factorisation. Cost per iteration is :math:`O(T (r p^2 + p^3))`.
+``s`` the matrix is block-tridiagonal (blocks ``p x p``); it is factored by a block Cholesky
+(compiled kernels, or LAPACK/BLAS per block for large blocks; the numpy path assembles LAPACK
+banded storage, bandwidth ``2p - 1``, for ``dpbtrf``). The column of ``s`` (an arrow) is
+eliminated by a Schur complement: one extra right-hand side per factorisation. The factor is
+not regularised beyond rounding (:data:`FACTOR_REG`); it preconditions an iterative refinement
+of every late Newton direction against the unreduced system (:func:`_kkt_refine`), which keeps
+the dual residual near 1e-14 however long the trajectory. Cost per iteration is
+:math:`O(T (r p^2 + p^3))`.
 
 The reported ``dual_objective`` is the dual objective of a multiplier made exactly dual
-feasible (to rounding) by a final weighted projection, so it is a valid lower bound.
+feasible (to rounding) by a final weighted projection when that succeeds (``certified``);
+callers with a leg structure build a valid bound from the multipliers themselves
+(:func:`~allocator.formulations.staged.trajectory_dual_bound`).
 """
 
 from __future__ import annotations
@@ -50,9 +56,8 @@ REFINE_FLOOR = 1e-14
 """Refinement of a direction stops when its primal and dual equations hold to 1 % of the
 iterate's residuals or to this floor (relative to ``1 + |e|``, ``1 + |c|``; see _kkt_refine)."""
 REFINE_ALL_ENTRIES = 2e5
-"""Above this many rows (``T r``) every Newton direction gets 3 refinement steps; below, one
-step once the gap is under 1e-3 (measured: 2x2 at T = 10,000 certifies 2.5e-7 with the former,
-2e-6 with the latter; at T = 628 both reach 3e-10 and the latter is ~10 % faster)."""
+"""Above this many rows (``T r``) every Newton direction gets up to 3 refinement steps; below,
+one once the gap is under 1e-3 (at T = 628 both certify 3e-10 and the latter is ~10 % faster)."""
 
 
 @dataclass(frozen=True)
