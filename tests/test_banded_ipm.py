@@ -441,11 +441,12 @@ def test_blas_block_cholesky_matches_compiled_one_and_solves():
 
 
 @needs_numba
-def test_large_blocks_solve_to_the_linprog_optimum():
-    """A layout with blocks of ``BLAS_MIN_BLOCK`` or more (54 legs: p = 50) goes through the
-    LAPACK/BLAS factor and reaches HiGHS's optimum of the same LP."""
+def test_large_blocks_solve_to_the_linprog_optimum(monkeypatch):
+    """Blocks of ``BLAS_MIN_BLOCK`` or more (here lowered to 48; 54 legs: p = 50) go through the
+    LAPACK/BLAS factor, and the IPM reaches HiGHS's optimum of the same LP."""
     from allocator.backends import _ipm_kernels as K
 
+    monkeypatch.setattr(K, "BLAS_MIN_BLOCK", 48)
     problem = make_problem(6, 54, seed=33)
     slp = build_penalty_trajectory(problem, 60.0)
     assert slp.n_vars >= K.BLAS_MIN_BLOCK

@@ -378,10 +378,12 @@ def _btchol(Md, Mo, sc, reg, L, WT):  # pragma: no cover - compiled
     return 0
 
 
-BLAS_MIN_BLOCK = 48
+BLAS_MIN_BLOCK = 160
 """Blocks of at least this size (``p``, variables per sample) are factored through LAPACK/BLAS
-(:func:`_btchol_blas`) rather than the compiled loops of :func:`_btchol`: measured on 6x6
-(``p = 212``), 2.6 s per factorisation with the loops."""
+(:func:`_btchol_blas`) rather than the compiled loops of :func:`_btchol`. Measured: 6x6
+(``p = 212``), 0.96 s against 1.37 s per factorisation (one BLAS thread); but whole
+trajectories of 3x3 (``p = 50``) took 7.6 s against 3.6 s and 4x4 (``p = 92``) 32.8 s against
+23.8 s through BLAS (per-block call overhead, and two stage threads sharing OpenBLAS's)."""
 
 
 def _btchol_blas(Md, Mo, sc, reg, L, WT):
