@@ -456,3 +456,18 @@ def test_large_blocks_solve_to_the_linprog_optimum(monkeypatch):
     ref = linprog(lp.c, A_ub=lp.A_ub, b_ub=lp.b_ub, bounds=(None, None), method="highs")
     assert ref.status == 0
     assert rel(sol.objective, ref.fun * lp.objective_scale) <= REL
+
+
+def test_staged_lp_rejects_an_inconsistent_leg_structure():
+    slp = build_penalty_trajectory(make_problem(6, 12, seed=2), 10.0)
+    legs = slp.legs
+    with pytest.raises(ValueError, match="leg structure does not match"):
+        dataclasses.replace(slp, legs=dataclasses.replace(legs, leg=legs.leg[:-1]))
+    with pytest.raises(ValueError, match="legs.a and legs.b"):
+        dataclasses.replace(slp, legs=dataclasses.replace(legs, a=legs.a[:, :-1]))
+    b = legs.b.copy()
+    b[0, np.flatnonzero(legs.leg >= 0)[0]] = 1.0
+    with pytest.raises(ValueError, match=r"legs.b\[0\] must be zero"):
+        dataclasses.replace(slp, legs=dataclasses.replace(legs, b=b))
+    with pytest.raises(ValueError, match="Fq must have shape"):
+        dataclasses.replace(slp, Fq=slp.Fq[:, :-1])

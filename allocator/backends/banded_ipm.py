@@ -493,10 +493,10 @@ class _Factor:
         return (u - self.v * ds).reshape(self.shape), ds
 
 
-def _normal_solve(op: _Op, D: np.ndarray, fac: _Factor, ry, rs, refine: int = 2, x0=None):
-    """Solve ``A^T D A dz = (ry, rs)`` with the factor (from ``x0`` if given), plus up to
+def _normal_solve(op: _Op, D: np.ndarray, fac: _Factor, ry, rs, refine: int = 2):
+    """Solve ``A^T D A dz = (ry, rs)`` with the factor, plus up to
     ``refine`` steps of iterative refinement."""
-    dy, ds = fac.solve(ry, rs) if x0 is None else x0
+    dy, ds = fac.solve(ry, rs)
     scale = max(float(np.max(np.abs(ry), initial=0.0)), abs(rs), 1e-300)
     for _ in range(refine):
         My, Ms = op.apply_t(D * op.apply(dy, ds))
