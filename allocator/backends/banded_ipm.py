@@ -135,7 +135,6 @@ class _DenseOperator(_NumpyFactor):
         # rows that ever couple to the previous sample / to s
         self.fr = np.flatnonzero(np.any(F != 0, axis=(0, 2)))
         self.F = np.ascontiguousarray(F[:, self.fr, :])
-        del G, F
         self.GFT = np.ascontiguousarray(self.GT[:, :, self.fr])
         self.FT = np.ascontiguousarray(self.F.transpose(0, 2, 1))
         self.gr = np.flatnonzero(np.any(slp.g != 0, axis=0)) if self.has_s else np.zeros(0, int)
@@ -682,8 +681,9 @@ def _solve_once(
         answer; it keeps the normal equations accurate enough on long trajectories
         (``0`` gives the plain Mehrotra method).
     refine, refine_gap : int, float or None
-        Iterative-refinement steps of the final direction of an iteration, applied once the
-        relative gap is below ``refine_gap``. ``None``: 3 and always for long problems
+        Largest number of refinement steps of the final direction of an iteration (against the
+        unreduced system, stopping early once it holds; see :func:`_kkt_refine`), applied once
+        the relative gap is below ``refine_gap``. ``None``: 3 and always for long problems
         (``T r > REFINE_ALL_ENTRIES``), else 1 below a gap of 1e-3.
     kernels : {"auto", "numba", "numpy"}
         Linear algebra of leg-structured LPs: compiled kernels (block Cholesky) or numpy and
