@@ -333,8 +333,10 @@ def test_compiled_elementwise_helpers_match_numpy_twins():
         (B.residual_stats(Adz, w, rp, lam), B._np_residual_stats(Adz, w, rp, lam)),
         (B.affine_mu(w, dw, lam, dl, 0.3, 0.7), B._np_affine_mu(w, dw, lam, dl, 0.3, 0.7)),
         (B.combined_target(w, lam, dw, dl, 0.2), B._np_combined_target(w, lam, dw, dl, 0.2)),
-        (B.corrector_target(w, dw, lam, dl, 0.5, 0.3, rc),
-         B._np_corrector_target(w, dw, lam, dl, 0.5, 0.3, rc)),
+        (
+            B.corrector_target(w, dw, lam, dl, 0.5, 0.3, rc),
+            B._np_corrector_target(w, dw, lam, dl, 0.5, 0.3, rc),
+        ),
         (B.advance(w, dw, 0.4), B._np_advance(w, dw, 0.4)),
     ]
     for fast, ref in pairs:
@@ -432,8 +434,10 @@ def test_blas_block_cholesky_matches_compiled_one_and_solves():
     # an indefinite block: both report the same first failing pivot (1-based, global index)
     Md_bad = Md.copy()
     Md_bad[3, 7, 7] = -1.0
-    fails = [chol(Md_bad, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p)))
-             for chol in (K._btchol, K._btchol_blas)]
+    fails = [
+        chol(Md_bad, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p)))
+        for chol in (K._btchol, K._btchol_blas)
+    ]
     assert fails[0] == fails[1] > 3 * p
     Md_nan = Md.copy()
     Md_nan[2, 5, 1] = np.nan
@@ -471,3 +475,48 @@ def test_staged_lp_rejects_an_inconsistent_leg_structure():
         dataclasses.replace(slp, legs=dataclasses.replace(legs, b=b))
     with pytest.raises(ValueError, match="Fq must have shape"):
         dataclasses.replace(slp, Fq=slp.Fq[:, :-1])
+
+
+def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
+    """Refined Newton directions satisfy the unreduced KKT equations; refinement stops (no
+    further solve) as soon as they hold to the absolute floor."""
+    B = banded_ipm
+    problem = make_problem(30, 12, seed=21, limits=True)
+    slp = build_penalty_trajectory(problem, 80.0)
+    op = B._operator(slp)
+    e, c, cg = slp.e, slp.c, float(slp.c_glob)
+    y, s, w, lam = B._initial_point(op, e, c, cg)
+    delta = B.DELTA
+    D = lam / (w + delta * lam)
+    fac = op.factor(D, reg=B.FACTOR_REG)
+    zero_p, zero_y = np.zeros_like(w), np.zeros_like(y)
+    rc = w * lam - 0.1 * float(np.mean(w * lam))  # a centring step from a feasible iterate
+
+    def errors(d):
+        dy, ds, dw, dl = d
+        e1 = op.apply(dy, ds) + dw - delta * dl
+        ty, ts = op.apply_t(dl)
+        e3 = rc + w * dl + lam * dw
+        return np.abs(e1).max(), max(np.abs(ty).max(), abs(ts)), np.abs(e3).max()
+
+    d0 = B._direction(op, D, fac, w, lam, zero_p, zero_y, 0.0, rc)
+    p0, d0err, _ = errors(d0)
+    calls = []
+    solve = fac.solve
+
+    def counted(*args):
+        calls.append(1)
+        return solve(*args)
+
+    fac.solve = counted
+    refined = B._kkt_refine(op, D, fac, w, lam, zero_p, zero_y, 0.0, rc, delta, d0, 3)
+    assert len(calls) == 3  # a zero floor is never met: every step is taken
+    p3, d3err, c3 = errors(refined)
+    scale = np.abs(rc).max()
+    assert p3 <= max(p0, 1e-13 * scale) and d3err <= max(d0err, 1e-13 * scale)
+    assert c3 <= 1e-12 * scale
+    calls.clear()
+    B._kkt_refine(
+        op, D, fac, w, lam, zero_p, zero_y, 0.0, rc, delta, d0, 3, floors=(2.0 * p0, 2.0 * d0err)
+    )
+    assert not calls  # the direction already holds to the floor

@@ -599,14 +599,15 @@ def _kkt_refine(op, D, fac, w, lam, rp, ry, rs, rc, delta, d, steps: int, floors
     residuals ``rp``, ``(ry, rs)`` or to the absolute ``floors = (primal, dual)``, whichever is
     larger: a full step then shrinks both residuals a hundredfold.
     """
-    p_ok = 0.01 * max(float(np.max(np.abs(rp), initial=0.0)), floors[0])
-    d_ok = 0.01 * max(float(np.max(np.abs(ry), initial=0.0)), abs(rs), floors[1])
-    for _ in range(steps):
+    p_ok = max(0.01 * float(np.max(np.abs(rp), initial=0.0)), floors[0])
+    d_ok = max(0.01 * max(float(np.max(np.abs(ry), initial=0.0)), abs(rs)), floors[1])
+    for k in range(steps):
         dy, ds, dw, dl = d
         e1 = -rp - (op.apply(dy, ds) + dw - delta * dl)
         ty, ts = op.apply_t(dl)
         e2y, e2s = -ry - ty, -rs - ts
         if float(np.max(np.abs(e1))) <= p_ok and max(float(np.max(np.abs(e2y))), abs(e2s)) <= d_ok:
+            log.debug("    refined %d", k)
             break
         e3 = -rc - (w * dl + lam * dw)
         c = _direction(op, D, fac, w, lam, -e1, -e2y, -e2s, -e3)
