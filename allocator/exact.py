@@ -25,12 +25,15 @@ carries a :class:`~allocator.result.Certificate` (dual bound and relative gap). 
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from .errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
 from .formulations.staged import CAP_PENALTY
@@ -44,6 +47,7 @@ __all__ = [
     "METHODS",
     "TRAJECTORY_SOLVERS",
     "STAGE2_TOLERANCE",
+    "ipm_max_iter",
     "stage2_penalty",
     "stage_memory",
 ]
@@ -58,6 +62,10 @@ IPM_TOLERANCE = 1e-9
 """Target tolerance of the banded IPM. Its normal equations floor near 1e-8 at T ~ 1e3, so it
 may stop short on its own test; the result is then certified from the forces against a valid
 dual bound at ``gap_tol`` (see :class:`_IPMBound`)."""
+IPM_MAX_ITER = 100
+"""Iteration limit of the banded IPM per stage, plus one per ``IPM_MAX_ITER_SAMPLES`` samples
+(:func:`ipm_max_iter`)."""
+IPM_MAX_ITER_SAMPLES = 500
 IPM_RETRY_DELTAS = (None, 1e-8, 1e-12)
 """Dual regularisations of the banded IPM tried in turn until stage 1 is certified (``None``:
 its default). The IPM's end game is sensitive to it; each retry costs one stage-1 solve."""
@@ -89,6 +97,19 @@ def stage2_penalty(n_samples: int) -> float:
     (``STAGE2_PENALTY_RETRIES``).
     """
     return STAGE2_PENALTY * max(1.0, n_samples / STAGE2_PENALTY_SAMPLES)
+
+
+def ipm_max_iter(n_samples: int) -> int:
+    """Iteration limit of one banded-IPM stage: ``IPM_MAX_ITER + T // IPM_MAX_ITER_SAMPLES``.
+
+    The iteration count grows with the horizon. On long trajectories the central path carries
+    fronts (the edge of a region where one leg's force or mutation row is active) that the
+    Newton steps move only a few samples per iteration, so the steps shorten in the middle
+    phase (measured on 2x2, w = 500: typical steps 0.4-0.6 at T = 3,000, 0.3-0.5 at 10,000 and
+    0.13-0.2 at 100,000; stage 1 converged in 30, 37 and about 150 iterations). A fixed limit of
+    100 stopped T = 100,000 at a gap of 2e-6.
+    """
+    return IPM_MAX_ITER + int(n_samples) // IPM_MAX_ITER_SAMPLES
 
 
 def _check_w(w) -> float:
@@ -290,7 +311,8 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
             kw.update(refine=3, refine_gap=np.inf)
         # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
         # multipliers suffices, without the IPM's projection to exact dual feasibility
-        sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), certify=stage == 1, **kw)
+        sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), certify=stage == 1,
+                           max_iter=ipm_max_iter(problem.n_samples), **kw)
         info = {"iterations": sol.iterations, "status": sol.status,
                 "solve_time": sol.solve_time, "build_time": tb}
         if sol.status == "infeasible":
@@ -336,22 +358,23 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
 
     t_start = time.perf_counter()
     pool = pending = None
-    if solver == "ipm" and PARALLEL_STAGES and _parallel_fits(problem):
-        # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
-        pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
-        pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
-                              stage2_penalty(problem.n_samples))
     first = None
-    try:
+    with ExitStack() as stack:
+        if solver == "ipm" and PARALLEL_STAGES and _parallel_fits(problem):
+            # two stage threads share the cores: one BLAS thread each (large blocks factor
+            # through LAPACK; 6x6 at T = 628 took 932 s with OpenBLAS threads, 563 s without)
+            stack.enter_context(_blas_controller().limit(limits=1, user_api="blas"))
+            # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
+            pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
+            pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
+                                  stage2_penalty(problem.n_samples))
+            stack.callback(pool.shutdown, wait=True, cancel_futures=True)
         F1, dual1, info1, V1, delta = _stage_one(problem, kind, param, solver, gap_tol, values)
         if pending is not None:
             try:
                 first = pending.result()
             except NotOptimalError as err:  # retried below in sequence, with stage 1's delta
                 _log.info("stage 2 (in parallel) failed: %s; retrying", err)
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
     cap = V1 * (1.0 + STAGE2_TOLERANCE)
     M = stage2_penalty(problem.n_samples)
     tries = []  # (penalty, iterations) of every stage-2 solve
@@ -414,6 +437,13 @@ def _physical_memory() -> float | None:
         return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     except (AttributeError, ValueError, OSError):  # not POSIX, or not reported
         return None
+
+
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    """The process's BLAS/OpenMP thread pools (found once: the scan of loaded libraries costs
+    milliseconds)."""
+    return ThreadpoolController()
 
 
 def _parallel_fits(problem: AllocationProblem) -> bool:

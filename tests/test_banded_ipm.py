@@ -520,3 +520,31 @@ def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
         op, D, fac, w, lam, zero_p, zero_y, 0.0, rc, delta, d0, 3, floors=(2.0 * p0, 2.0 * d0err)
     )
     assert not calls  # the direction already holds to the floor
+
+
+def test_parallel_stages_run_blas_single_threaded(monkeypatch):
+    """While both stages run in threads, BLAS pools are limited to one thread (two stages on
+    two cores); the limits are restored afterwards."""
+    from threadpoolctl import threadpool_info
+
+    from allocator import allocate, exact
+
+    def blas_threads():
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info()
+                if i["user_api"] == "blas"}
+
+    before = blas_threads()
+    seen = []
+    solve = exact._solve_stage
+
+    def recording(*args, **kwargs):
+        seen.append(blas_threads())
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(exact, "_solve_stage", recording)
+    monkeypatch.setattr(exact, "PARALLEL_STAGES", True)
+    problem = make_problem(30, 12, seed=17)
+    a = allocate(problem, "penalty", w=100.0, horizon="trajectory")
+    assert a.info["parallel_stages"] and len(seen) >= 2
+    assert all(set(s.values()) == {1} for s in seen if s)
+    assert blas_threads() == before
