@@ -106,8 +106,8 @@ def ipm_max_iter(n_samples: int) -> int:
     fronts (the edge of a region where one leg's force or mutation row is active) that the
     Newton steps move only a few samples per iteration, so the steps shorten in the middle
     phase (measured on 2x2, w = 500: typical steps 0.4-0.6 at T = 3,000, 0.3-0.5 at 10,000 and
-    0.13-0.2 at 100,000; stage 1 converged in 30, 37 and about 150 iterations). A fixed limit of
-    100 stopped T = 100,000 at a gap of 2e-6.
+    0.13-0.2 at 100,000; stage 1 converged in 30, 37 and 102 iterations, stage 2 at T = 100,000
+    in 92), so the former fixed limit of 100 was too tight there.
     """
     return IPM_MAX_ITER + int(n_samples) // IPM_MAX_ITER_SAMPLES
 
@@ -390,9 +390,11 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
         if "bound" in info2:
             dual2 = info2.pop("bound")(V1, cap)
         tries.append((penalty, info2["iterations"]))
-        if values(F).max() <= cap:
+        V2 = float(values(F).max())
+        if V2 <= cap:
             break
-        _log.info("stage 2 let V rise above the stage-1 cap: penalty %g too small", penalty)
+        _log.info("stage 2 let V rise above the stage-1 cap by %.2e relative: penalty %g too "
+                  "small", (V2 - cap) / cap, penalty)
     info2["penalty"] = penalty
     info2["tries"] = tries
     verify(problem, F, solver, gap_tol)
