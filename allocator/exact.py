@@ -311,6 +311,10 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
             kw.update(refine=3, refine_gap=np.inf)
         # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
         # multipliers suffices, without the IPM's projection to exact dual feasibility
+        if stage == 2 and kind == "penalty":
+            # a residual r of a mutation row lets the forces' V exceed the LP's by w r, and
+            # stage 2 must hold V within STAGE2_TOLERANCE of the stage-1 value
+            kw["primal_tol"] = min(tol, IPM_TOLERANCE) / max(1.0, param)
         sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), certify=stage == 1,
                            max_iter=ipm_max_iter(problem.n_samples), **kw)
         info = {"iterations": sol.iterations, "status": sol.status,
@@ -322,6 +326,7 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
                                   f"after {sol.iterations} iterations and no usable iterate",
                                   sol.status)
         F = staged_forces(problem, slp, sol.y)
+        info["global"] = float(sol.s) * slp.force_scale  # S [N] (stage 2: weighted form)
         # the bound is computed by the caller (it needs a feasible value for the box)
         info["bound"] = _IPMBound(problem, slp, sol, stage, penalty)
         return F, None, info
@@ -393,10 +398,19 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
         V2 = float(values(F).max())
         if V2 <= cap:
             break
-        _log.info("stage 2 let V rise above the stage-1 cap by %.2e relative: penalty %g too "
-                  "small", (V2 - cap) / cap, penalty)
+        S2 = info2.get("global")
+        if S2 is not None and S2 <= cap:
+            # the LP held S within the cap: the forces exceed it by the primal residual of its
+            # rows (times w for the mutation rows), which a larger penalty does not shrink
+            _log.info("stage 2 held S within the stage-1 cap; its forces exceed it by %.2e "
+                      "relative (primal residual)", (V2 - cap) / cap)
+            break
+        _log.info("stage 2 let V rise above the stage-1 cap by %.2e relative (S %.2e above): "
+                  "penalty %g too small", (V2 - cap) / cap,
+                  np.nan if S2 is None else (S2 - cap) / cap, penalty)
     info2["penalty"] = penalty
     info2["tries"] = tries
+    info2["cap_excess"] = max(0.0, (V2 - cap) / cap)
     verify(problem, F, solver, gap_tol)
     V_t = values(F)
     V = float(V_t.max())

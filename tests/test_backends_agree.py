@@ -181,3 +181,37 @@ def test_stage2_penalty_is_raised_until_V_keeps_the_stage1_optimum(monkeypatch):
     assert traj.V <= V1 * (1 + exact.STAGE2_TOLERANCE)
     # the accepted stage 2 is the default one: same tie-break
     assert traj.info["stage2"]["sum_V"] == pytest.approx(ref.info["stage2"]["sum_V"], rel=1e-7)
+
+
+def test_stage2_within_its_cap_is_not_resolved_for_a_residual_excess(monkeypatch):
+    """Stage 2 whose LP kept S within the cap but whose forces exceed it slightly (the rows'
+    primal residual, times w) is accepted without raising the penalty; the excess is reported
+    and the certificate is computed from the returned forces."""
+    import allocator.exact as exact
+
+    prob = random_problem(T=20, n=12, seed=6)
+    w = 100.0
+    solve = exact._solve_stage
+
+    def nudged(*args, **kwargs):
+        F, dual, info = solve(*args, **kwargs)
+        if args[3] == 2:  # stage 2: push the peak leg of the worst sample out, in the null space
+            V_t = peak_force(F) + w * mutation(F)
+            t = int(np.argmax(V_t))
+            k = int(np.argmax(np.abs(F[t])))
+            C1 = prob.null_basis[t]
+            d = C1 @ C1[k]
+            F = F.copy()
+            F[t] += 1e-10 * V_t[t] * np.sign(F[t, k]) * d / d[k]
+        return F, dual, info
+
+    monkeypatch.setattr(exact, "_solve_stage", nudged)
+    monkeypatch.setattr(exact, "PARALLEL_STAGES", False)
+    a = allocate(prob, "penalty", w=w, horizon="trajectory")
+    cap = a.info["stage1"]["V"] * (1 + exact.STAGE2_TOLERANCE)
+    assert a.V > cap  # the nudge did break the cap ...
+    assert a.info["stage2"]["global"] <= cap  # ... while the LP's S kept it
+    assert len(a.info["stage2"]["tries"]) == 1
+    assert a.info["stage2"]["cap_excess"] == pytest.approx((a.V - cap) / cap)
+    assert a.certificate.gap <= 1e-7
+    assert a.certificate.objective == pytest.approx(a.V, rel=1e-15)

@@ -658,6 +658,7 @@ def _solve_once(
     refine_gap: float | None = None,
     step_fraction: float = 0.99,
     certify: bool = True,
+    primal_tol: float | None = None,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -691,6 +692,11 @@ def _solve_once(
         banded LAPACK (see :data:`KERNELS`).
     step_fraction : float
         Fraction of the step to the boundary taken each iteration.
+    primal_tol : float or None
+        Tolerance on the relative primal residual (default ``tol``). A residual ``r`` of a row
+        whose slack enters an objective with weight ``w`` (the mutation epigraph rows, in
+        :math:`V_t = h_t + w u_t`) lets the recomputed objective exceed the LP's by ``w r``;
+        callers pass ``tol / w`` where that matters.
     certify : bool
         Project the final multipliers to exact dual feasibility for ``dual_objective`` (two
         extra factorisations). ``False`` leaves the raw LP dual value (``certified=False``);
@@ -708,6 +714,7 @@ def _solve_once(
         Objectives in N (times ``slp.objective_scale``).
     """
     t0 = time.perf_counter()
+    ptol = tol if primal_tol is None else primal_tol
     if refine is None or refine_gap is None:
         # long problems lose accuracy in the normal equations: refine every direction more
         big = slp.n_samples * slp.n_rows > REFINE_ALL_ENTRIES
@@ -746,7 +753,7 @@ def _solve_once(
                 dres,
                 mu,
             )
-            merit = max(gap, pres, dres / dual_tol * tol)
+            merit = max(gap, pres / ptol * tol, dres / dual_tol * tol)
             if best is None or merit < best["merit"]:
                 best = dict(
                     merit=merit, y=y, s=s, w=w, lam=lam, gap=gap, pres=pres, dres=dres, it=it
@@ -754,7 +761,7 @@ def _solve_once(
                 stall = 0
             else:
                 stall += 1
-            if gap <= tol and pres <= tol and dres <= dual_tol:
+            if gap <= tol and pres <= ptol and dres <= dual_tol:
                 status = "optimal"
                 break
             if _primal_infeasible(op, lam, e, c_norm):
@@ -770,7 +777,7 @@ def _solve_once(
             # the regularisation leaves a primal error ~ delta |dl| per step: when the primal
             # residual stops falling above the tolerance, weaken it
             pres_hist.append(pres)
-            if len(pres_hist) > 2 and pres > tol and pres > 0.5 * pres_hist[-3]:
+            if len(pres_hist) > 2 and pres > ptol and pres > 0.5 * pres_hist[-3]:
                 delta *= 0.01
             D = lam / (w + delta * lam)
             fac = op.factor(D, reg=FACTOR_REG)
@@ -791,14 +798,14 @@ def _solve_once(
     if status in ("infeasible", "unbounded") or best is None:
         return _finish(slp, t0, status, it, None, -np.inf, False)
     if status != "optimal":
-        ok = best["gap"] <= tol and best["pres"] <= tol and best["dres"] <= dual_tol
+        ok = best["gap"] <= tol and best["pres"] <= ptol and best["dres"] <= dual_tol
         status = "optimal" if ok else status
     dual = _certified_dual(op, best["lam"], best["w"], e, c, cg) if certify else -np.inf
     certified = bool(np.isfinite(dual))
     if certified and status != "optimal":
         pobj = float(np.sum(c * best["y"])) + cg * best["s"]
         cgap = (pobj - dual) / max(abs(pobj), abs(dual), 1e-9)
-        if best["pres"] <= tol and 0 <= cgap <= tol:
+        if best["pres"] <= ptol and 0 <= cgap <= tol:
             status = "optimal"
     if not certified:
         dual = -float(np.sum(e * best["lam"]))
