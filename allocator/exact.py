@@ -75,6 +75,12 @@ STAGE2_PENALTY = CAP_PENALTY
 STAGE2_PENALTY_SAMPLES = 600
 STAGE2_PENALTY_RETRIES = (10.0, 100.0)
 """Factors by which ``M`` is raised, in turn, while stage 2 lets ``V`` rise above the cap."""
+STAGE2_PRIMAL_SAMPLES = 5000
+"""From this many samples on, stage 2 of the penalty form runs its IPM to a primal tolerance
+divided by ``w``: a residual ``r`` of a mutation row lets the forces' ``V`` exceed the LP's by
+``w r``. Measured on 2x2, w = 500: at T = 30,000 the forces exceeded the stage-1 cap by 1.1e-8
+without it (certificate 3.7e-8) and held it with it (2.5e-9, 104 s instead of 95 s). Not below:
+on 4x4 at T = 628 it cost stage 2's dual accuracy and doubled the time (21 s to 39 s)."""
 PARALLEL_STAGES = True
 """With the banded IPM, solve the weighted stage 2 (``min M S + mean_t V_t``, which does not need
 the stage-1 value) in a second thread while stage 1 runs. Its compiled kernels release the GIL,
@@ -311,7 +317,7 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
             kw.update(refine=3, refine_gap=np.inf)
         # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
         # multipliers suffices, without the IPM's projection to exact dual feasibility
-        if stage == 2 and kind == "penalty":
+        if stage == 2 and kind == "penalty" and problem.n_samples >= STAGE2_PRIMAL_SAMPLES:
             # a residual r of a mutation row lets the forces' V exceed the LP's by w r, and
             # stage 2 must hold V within STAGE2_TOLERANCE of the stage-1 value
             kw["primal_tol"] = min(tol, IPM_TOLERANCE) / max(1.0, param)
@@ -366,9 +372,10 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     first = None
     with ExitStack() as stack:
         if solver == "ipm" and PARALLEL_STAGES and _parallel_fits(problem):
-            # two stage threads share the cores: one BLAS thread each (large blocks factor
-            # through LAPACK; 6x6 at T = 628 took 932 s with OpenBLAS threads, 563 s without)
-            stack.enter_context(_blas_controller().limit(limits=1, user_api="blas"))
+            if _lapack_blocks(problem):
+                # two stage threads share the cores: one BLAS thread each (6x6 at T = 628
+                # took 932 s with two OpenBLAS threads per stage, 395 s with one)
+                stack.enter_context(_blas_controller().limit(limits=1, user_api="blas"))
             # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
             pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
             pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
@@ -453,6 +460,20 @@ def _physical_memory() -> float | None:
         return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     except (AttributeError, ValueError, OSError):  # not POSIX, or not reported
         return None
+
+
+def _lapack_blocks(problem: AllocationProblem) -> bool:
+    """Whether the banded IPM factors the blocks of ``problem`` through LAPACK/BLAS.
+
+    Only then are the BLAS pools limited while both stages run: smaller blocks are factored by
+    compiled loops, and the threaded BLAS of numpy's batched products then helps the stage
+    that runs on alone (4x4 at T = 628: 24 s with BLAS threads, 42 s limited to one).
+    """
+    try:
+        from .backends._ipm_kernels import BLAS_MIN_BLOCK
+    except ImportError:  # numpy kernels: the whole banded matrix goes through LAPACK
+        return True
+    return problem.n_forces - 4 >= BLAS_MIN_BLOCK  # p = m + 2 variables per sample
 
 
 @functools.cache

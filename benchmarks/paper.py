@@ -551,7 +551,9 @@ def _estimate(done: dict, hz: str, T: int, n: int) -> dict | None:
     """Extrapolate from the largest measured case of the same horizon.
 
     Time and memory scale like T for the step horizon and like T (n - 4)^3 / T (n - 4)^2
-    for the banded trajectory IPM (dense per-sample blocks of size p = n - 4).
+    for the banded trajectory IPM (dense per-sample blocks of size p = n - 4). The trajectory
+    time grows faster than T (the IPM's iteration count rises with T): when two lengths of the
+    same layout were measured, time is extrapolated with the power of T they show (at least 1).
     """
     same = [(k, v) for k, v in done.items() if k[0] == hz]
     if not same:
@@ -564,6 +566,12 @@ def _estimate(done: dict, hz: str, T: int, n: int) -> dict | None:
         ft, fm = (T / T0) * (n / n0) ** 2, (T / T0) * (n / n0) ** 2
     else:
         ft, fm = (T / T0) * (p / p0) ** 3, (T / T0) * (p / p0) ** 2
+        runs = sorted((k[1], v["solve_s"]) for k, v in same if k[2] == n0 and k[1] != T0)
+        if T > T0 and runs and r["solve_s"] > 0:
+            T1, s1 = runs[0] if runs[0][0] < T0 else runs[-1]
+            if s1 > 0:
+                power = max(1.0, math.log(r["solve_s"] / s1) / math.log(T0 / T1))
+                ft = (T / T0) ** power * (p / p0) ** 3
     return {"solve_s": r["solve_s"] * ft, "peak_rss_delta_mb": r["peak_rss_delta_mb"] * fm,
             "estimated_from": f"T={T0}, n={n0}"}
 

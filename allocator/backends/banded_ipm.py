@@ -696,7 +696,10 @@ def _solve_once(
         Tolerance on the relative primal residual (default ``tol``). A residual ``r`` of a row
         whose slack enters an objective with weight ``w`` (the mutation epigraph rows, in
         :math:`V_t = h_t + w u_t`) lets the recomputed objective exceed the LP's by ``w r``;
-        callers pass ``tol / w`` where that matters.
+        callers pass ``tol / w`` where that matters. Below ``tol`` it is reached by weakening
+        the dual regularisation ``delta``, which costs dual accuracy on some LPs (4x4 at
+        T = 628, stage 2: the dual residual rose to 1e-2 and the solve took 62 iterations
+        instead of 58).
     certify : bool
         Project the final multipliers to exact dual feasibility for ``dual_objective`` (two
         extra factorisations). ``False`` leaves the raw LP dual value (``certified=False``);
