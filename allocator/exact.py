@@ -372,10 +372,10 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     first = None
     with ExitStack() as stack:
         if solver == "ipm" and PARALLEL_STAGES and _parallel_fits(problem):
-            if _lapack_blocks(problem):
-                # two stage threads share the cores: one BLAS thread each (6x6 at T = 628
-                # took 932 s with two OpenBLAS threads per stage, 395 s with one)
-                stack.enter_context(_blas_controller().limit(limits=1, user_api="blas"))
+            # two stage threads share the cores: one BLAS thread each (6x6 at T = 628, whose
+            # blocks go through LAPACK, took 932 s with two OpenBLAS threads per stage thread
+            # and 395-423 s with one; 4x4 took 21 s either way)
+            stack.enter_context(_blas_controller().limit(limits=1, user_api="blas"))
             # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
             pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
             pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
@@ -460,20 +460,6 @@ def _physical_memory() -> float | None:
         return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     except (AttributeError, ValueError, OSError):  # not POSIX, or not reported
         return None
-
-
-def _lapack_blocks(problem: AllocationProblem) -> bool:
-    """Whether the banded IPM factors the blocks of ``problem`` through LAPACK/BLAS.
-
-    Only then are the BLAS pools limited while both stages run: smaller blocks are factored by
-    compiled loops, and the threaded BLAS of numpy's batched products then helps the stage
-    that runs on alone (4x4 at T = 628: 24 s with BLAS threads, 42 s limited to one).
-    """
-    try:
-        from .backends._ipm_kernels import BLAS_MIN_BLOCK
-    except ImportError:  # numpy kernels: the whole banded matrix goes through LAPACK
-        return True
-    return problem.n_forces - 4 >= BLAS_MIN_BLOCK  # p = m + 2 variables per sample
 
 
 @functools.cache

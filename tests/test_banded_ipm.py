@@ -522,19 +522,12 @@ def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
     assert not calls  # the direction already holds to the floor
 
 
-@needs_numba
-@pytest.mark.parametrize("lapack_blocks", [True, False])
-def test_parallel_stages_run_blas_single_threaded(monkeypatch, lapack_blocks):
-    """While both stages run in threads and factor their blocks through LAPACK, BLAS pools are
-    limited to one thread (two stages on two cores); the limits are restored afterwards.
-    Smaller blocks (compiled loops) leave the pools alone."""
+def test_parallel_stages_run_blas_single_threaded(monkeypatch):
+    """While both stages run in threads, BLAS pools are limited to one thread (two stages on
+    two cores); the limits are restored afterwards."""
     from threadpoolctl import threadpool_info
 
     from allocator import allocate, exact
-    from allocator.backends import _ipm_kernels as K
-
-    if lapack_blocks:
-        monkeypatch.setattr(K, "BLAS_MIN_BLOCK", 8)  # 12 legs: p = 8
 
     def blas_threads():
         return {i["filepath"]: i["num_threads"] for i in threadpool_info()
@@ -553,8 +546,5 @@ def test_parallel_stages_run_blas_single_threaded(monkeypatch, lapack_blocks):
     problem = make_problem(30, 12, seed=17)
     a = allocate(problem, "penalty", w=100.0, horizon="trajectory")
     assert a.info["parallel_stages"] and len(seen) >= 2
-    if lapack_blocks:
-        assert all(set(s.values()) == {1} for s in seen if s)
-    else:
-        assert all(s == before for s in seen)
+    assert all(set(s.values()) == {1} for s in seen if s)
     assert blas_threads() == before
