@@ -1029,8 +1029,8 @@ def run_growth_benchmark(out_dir=RESULTS_DIR, case_timeout_s: float = 3600.0,
     growth``. Writes ``growth_full.md`` and ``growth_full.json`` into ``out_dir``.
 
     Each case runs in a fresh process with ``case_timeout_s``; on this 2-core machine the
-    whole study takes over an hour: the 2 x 2 trajectory at T = 100,000 alone ran more than
-    23 min ad hoc (stage 2 retried with larger penalties), 6 x 6 about 10 min.
+    whole study takes about 20 min (measured: 20 min 17 s), dominated by the 2 x 2 trajectory
+    at T = 100,000 (12 min) and 6 x 6 (7 min).
     """
     cfg = config or BenchmarkConfig.full()
     cfg = replace(cfg, growth_budget_s=1e9, growth_case_timeout_s=case_timeout_s)
