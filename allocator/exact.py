@@ -368,8 +368,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
         return peak_force(F) + w * mutation(F)
 
     t_start = time.perf_counter()
-    pool = pending = None
-    first = None
+    pending = first = None
     with ExitStack() as stack:
         if solver == "ipm" and PARALLEL_STAGES and _parallel_fits(problem):
             # two stage threads share the cores: one BLAS thread each (6x6 at T = 628, whose
@@ -402,7 +401,8 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
         if "bound" in info2:
             dual2 = info2.pop("bound")(V1, cap)
         tries.append((penalty, info2["iterations"]))
-        V2 = float(values(F).max())
+        V_t = values(F)
+        V2 = float(V_t.max())
         if V2 <= cap:
             break
         S2 = info2.get("global")
@@ -419,8 +419,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
     info2["tries"] = tries
     info2["cap_excess"] = max(0.0, (V2 - cap) / cap)
     verify(problem, F, solver, gap_tol)
-    V_t = values(F)
-    V = float(V_t.max())
+    V = V2
     if V > cap * (1 + gap_tol):
         raise NotOptimalError(solver, f"stage 2 broke the stage-1 cap: {V:.10g} > {cap:.10g}")
     gap1 = (V - dual1) / max(abs(V), 1.0)
