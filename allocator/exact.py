@@ -28,6 +28,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
@@ -164,6 +165,10 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         For ``optimizer="pso"``.
     gap_tol : float
         Largest accepted relative optimality gap.
+    progress : bool, optional
+        Show progress bars on stderr (default: when stderr is a terminal): the PSO's samples,
+        or, for the trajectory horizon with ``"ipm"``, each stage's interior-point iterations
+        with their relative gap (a 2 x 2 case of 100,000 samples takes minutes).
     **family
         ``aggregate``, ``force_norm``, ``mutation_norm`` for ``method="family"``.
 
@@ -197,11 +202,12 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
     if method == "penalty":
         if horizon == "step":
             return _step(problem, w, solver, gap_tol, "penalty")
-        return _trajectory(problem, "penalty", w, solver, gap_tol)
+        return _trajectory(problem, "penalty", w, solver, gap_tol, progress)
     if method == "constrained":
         if max_mutation is None:
             raise InvalidProblemError("max_mutation", "method='constrained' needs K > 0")
-        return _trajectory(problem, "constrained", _check_K(max_mutation), solver, gap_tol)
+        return _trajectory(problem, "constrained", _check_K(max_mutation), solver, gap_tol,
+                           progress)
     from .formulations.family import solve_family
 
     return solve_family(problem, w=w, solver=solver, gap_tol=gap_tol, **family)
@@ -289,13 +295,15 @@ def _explain_infeasible(problem, t, err) -> InfeasibleError:
 
 # ------------------------------------------------------------------ trajectory horizon
 def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str, tol: float,
-                 penalty: float = STAGE2_PENALTY, delta: float | None = None):
+                 penalty: float = STAGE2_PENALTY, delta: float | None = None,
+                 progress: _StageProgress | None = None):
     """One stage of a trajectory LP -> ``(forces or None, dual bound [N], info)``.
 
     ``ipm`` solves the block-banded null-space form (:mod:`allocator.formulations.staged`);
     the general LP backends solve the sparse direct form (:mod:`allocator.formulations.direct`).
     Stage 2 is the exact-penalty form ``min M S + mean_t V_t``; the returned bound is then on
-    ``sum_t V_t`` under ``V <= cap``: ``T (d - M cap)``.
+    ``sum_t V_t`` under ``V <= cap``: ``T (d - M cap)``. ``progress`` (ipm only) is told of
+    every iteration.
     """
     t0 = time.perf_counter()
     if solver == "ipm":
@@ -321,6 +329,8 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
             # a residual r of a mutation row lets the forces' V exceed the LP's by w r, and
             # stage 2 must hold V within STAGE2_TOLERANCE of the stage-1 value
             kw["primal_tol"] = min(tol, IPM_TOLERANCE) / max(1.0, param)
+        if progress is not None:
+            kw["callback"] = progress.callback(stage)
         sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), certify=stage == 1,
                            max_iter=ipm_max_iter(problem.n_samples), **kw)
         info = {"iterations": sol.iterations, "status": sol.status,
@@ -357,11 +367,23 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
     return F, dual, info
 
 
-def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap_tol):
+def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap_tol,
+                progress: bool | None = None):
     solver = solver or "ipm"
     if solver not in TRAJECTORY_SOLVERS:
         raise InvalidProblemError("solver", f"unknown trajectory solver {solver!r}; one of "
                                   f"{TRAJECTORY_SOLVERS}")
+    show = solver == "ipm" and (sys.stderr.isatty() if progress is None else bool(progress))
+    bars = _StageProgress(problem.n_samples) if show else None
+    try:
+        return _two_stages(problem, kind, param, solver, gap_tol, bars)
+    finally:
+        if bars is not None:
+            bars.close()
+
+
+def _two_stages(problem, kind, param, solver, gap_tol, bars):
+    """Stage 1 (certified optimum of V or H), then stage 2 (the tie-break) held at its value."""
     w = param if kind == "penalty" else 0.0
 
     def values(F):
@@ -378,9 +400,10 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
             # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
             pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
             pending = pool.submit(_solve_stage, problem, kind, param, 2, None, solver, gap_tol,
-                                  stage2_penalty(problem.n_samples))
+                                  stage2_penalty(problem.n_samples), None, bars)
             stack.callback(pool.shutdown, wait=True, cancel_futures=True)
-        F1, dual1, info1, V1, delta = _stage_one(problem, kind, param, solver, gap_tol, values)
+        F1, dual1, info1, V1, delta = _stage_one(problem, kind, param, solver, gap_tol, values,
+                                                 bars)
         if pending is not None:
             try:
                 first = pending.result()
@@ -394,7 +417,7 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
             F, dual2, info2 = first
         else:
             F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol,
-                                           penalty, delta)
+                                           penalty, delta, bars)
         if F is None:
             raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's "
                                   "forces satisfy it", info2["status"])
@@ -442,6 +465,41 @@ def _trajectory(problem: AllocationProblem, kind: str, param: float, solver, gap
                       build_time, info)
 
 
+class _StageProgress:
+    """Progress bars (tqdm, on stderr) of the banded IPM's iterations, one per stage.
+
+    :meth:`callback` gives the function :func:`~allocator.backends.banded_ipm.solve_staged`
+    calls once per iteration; a stage solved again (a retry) continues its bar. Safe from the
+    stage threads (tqdm serialises the writes)."""
+
+    mininterval = 0.5
+    """Seconds between redraws of a bar."""
+
+    def __init__(self, n_samples: int):
+        self.n_samples = n_samples
+        self.bars: dict[int, object] = {}
+
+    def callback(self, stage: int):
+        from tqdm.auto import tqdm
+
+        if stage not in self.bars:
+            self.bars[stage] = tqdm(desc=f"stage {stage} (T = {self.n_samples:,})", unit="it",
+                                    leave=False, position=stage - 1, file=sys.stderr,
+                                    mininterval=self.mininterval)
+        bar = self.bars[stage]
+
+        def report(it, gap, pres, dres):
+            bar.set_postfix_str(f"gap {gap:.1e}", refresh=False)
+            bar.update(1)
+
+        return report
+
+    def close(self):
+        for bar in self.bars.values():
+            bar.close()
+        self.bars.clear()
+
+
 def stage_memory(problem: AllocationProblem) -> float:
     """Estimated peak memory [bytes] of one banded-IPM stage: per sample about ``8 p^2`` floats of
     normal-matrix blocks and factors, ``3 n m`` of null-space bases and ``30 r`` of row vectors
@@ -473,14 +531,14 @@ def _parallel_fits(problem: AllocationProblem) -> bool:
     return 2.0 * stage_memory(problem) <= PARALLEL_MEMORY_FRACTION * total
 
 
-def _stage_one(problem, kind, param, solver, gap_tol, values):
+def _stage_one(problem, kind, param, solver, gap_tol, values, bars=None):
     """Stage 1, retried with the IPM regularisations of ``IPM_RETRY_DELTAS`` until it is
     certified at ``gap_tol``: ``(forces, bound [N], info, V1 [N], delta)``."""
     best = None
     spent = [0.0, 0.0]  # solve and build time of every stage-1 attempt
     for delta in IPM_RETRY_DELTAS if solver == "ipm" else (None,):
         F1, dual1, info1 = _solve_stage(problem, kind, param, 1, None, solver, gap_tol,
-                                        delta=delta)
+                                        delta=delta, progress=bars)
         spent[0] += info1["solve_time"]
         spent[1] += info1["build_time"]
         if F1 is None:

@@ -181,7 +181,7 @@ def _trajectory(problem, notes: list, deadline: float | None = None, **kw):
         if last is not None and deadline is not None and time.perf_counter() > deadline:
             break
         try:
-            out = _timed(allocate, problem, solver=solver, gap_tol=tol, **kw)
+            out = _timed(allocate, problem, solver=solver, gap_tol=tol, progress=False, **kw)
             if last is not None:
                 notes.append(f"{solver} used")
             return out
@@ -253,7 +253,8 @@ def _growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
     # one-time costs of a fresh process (numba kernels loaded from their cache, or compiled)
     # are paid on a tiny problem first and reported apart
     t_jit = time.perf_counter()
-    kw = {"solver": "ipm", "gap_tol": GROWTH_GAP_TOL} if horizon == "trajectory" else {}
+    kw = ({"solver": "ipm", "gap_tol": GROWTH_GAP_TOL, "progress": False}
+          if horizon == "trajectory" else {})
     allocate(load_problem(layout, prefix=8), "penalty", w=w, horizon=horizon, **kw)
     t_jit = time.perf_counter() - t_jit
     base = _maxrss_mb()
@@ -475,7 +476,8 @@ def _trajectory_target(cfg: BenchmarkConfig) -> dict:
             os.environ["MCPM_IPM_KERNELS"] = kern
             times, a = [], None
             for i in range(cfg.target_repeats + 1):
-                a, wall = _timed(allocate, prob, "penalty", w=w, horizon="trajectory")
+                a, wall = _timed(allocate, prob, "penalty", w=w, horizon="trajectory",
+                                 progress=False)
                 if i:
                     times.append(wall)
             rows.append({"variant": label, "median_s": statistics.median(times),

@@ -548,3 +548,50 @@ def test_parallel_stages_run_blas_single_threaded(monkeypatch):
     assert a.info["parallel_stages"] and len(seen) >= 2
     assert all(set(s.values()) == {1} for s in seen if s)
     assert blas_threads() == before
+
+
+def test_callback_sees_every_iteration_and_changes_nothing():
+    """The progress callback is told of every iterate (0 .. iterations), the last one at the
+    reported gap, and the solve is the same with it as without."""
+    slp = build_penalty_trajectory(make_problem(25, 12, seed=18), 60.0)
+    calls = []
+    a = solve_staged(slp, callback=lambda *args: calls.append(args))
+    b = solve_staged(slp)
+    assert a.status == b.status == "optimal"
+    assert [c[0] for c in calls] == list(range(a.iterations + 1))
+    assert calls[-1][1] == pytest.approx(a.gap, rel=1e-12)
+    assert all(np.isfinite(c[1:]).all() for c in calls)
+    np.testing.assert_array_equal(a.y, b.y)
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_trajectory_progress_bars_report_both_stages(monkeypatch, capsys, parallel):
+    """``progress=True`` draws one bar per stage on stderr (their iteration counts add up to
+    the stages' iterations) and returns the same forces as ``progress=False``."""
+    from allocator import allocate, exact
+
+    monkeypatch.setattr(exact, "PARALLEL_STAGES", parallel)
+    problem = make_problem(30, 12, seed=19)
+    counts = {}
+    make = exact._StageProgress.callback
+
+    def counting(self, stage):
+        report = make(self, stage)
+
+        def wrapped(*args):
+            counts[stage] = counts.get(stage, 0) + 1
+            report(*args)
+
+        return wrapped
+
+    monkeypatch.setattr(exact._StageProgress, "callback", counting)
+    monkeypatch.setattr(exact._StageProgress, "mininterval", 0.0)  # redraw at every iterate
+    a = allocate(problem, "penalty", w=100.0, horizon="trajectory", progress=True)
+    err = capsys.readouterr().err
+    assert "stage 1 (T = 30)" in err and "stage 2 (T = 30)" in err and "gap" in err
+    quiet = allocate(problem, "penalty", w=100.0, horizon="trajectory", progress=False)
+    assert capsys.readouterr().err == ""
+    # one report per iterate: iterations + 1 per solve
+    assert counts[1] == a.info["stage1"]["iterations"] + 1
+    assert counts[2] == sum(its + 1 for _, its in a.info["stage2"]["tries"])
+    np.testing.assert_array_equal(a.forces, quiet.forces)

@@ -659,6 +659,7 @@ def _solve_once(
     step_fraction: float = 0.99,
     certify: bool = True,
     primal_tol: float | None = None,
+    callback=None,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -704,6 +705,9 @@ def _solve_once(
         Project the final multipliers to exact dual feasibility for ``dual_objective`` (two
         extra factorisations). ``False`` leaves the raw LP dual value (``certified=False``);
         callers that bound the optimum from ``lam`` themselves (weak duality) can skip it.
+    callback : callable, optional
+        Called as ``callback(it, gap, pres, dres)`` once per iteration with the relative gap
+        and residuals of the iterate (progress reports; it must not raise).
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -756,6 +760,8 @@ def _solve_once(
                 dres,
                 mu,
             )
+            if callback is not None:
+                callback(it, gap, pres, dres)
             merit = max(gap, pres / ptol * tol, dres / dual_tol * tol)
             if best is None or merit < best["merit"]:
                 best = dict(
