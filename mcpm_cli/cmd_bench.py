@@ -1,5 +1,6 @@
 """``mcpm bench paper``: the paper benchmark (Section 5.2, Figs. 8-13), tables and figures;
-``mcpm bench growth``: the whole growth study (every case measured).
+``mcpm bench growth``: the whole growth study (every case measured); ``mcpm bench coupling``:
+how the whole-trajectory optimum couples the samples (:mod:`benchmarks.coupling`).
 
 Runs :func:`benchmarks.paper.run_paper_benchmark` and writes PNG figures, Markdown tables,
 ``results.csv``, ``summary.json`` and ``findings.md`` to ``--out`` (default
@@ -52,6 +53,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     g.add_argument("--case-timeout", type=float, default=3600.0, metavar="S",
                    help="timeout per case [s] (default 3600)")
     g.set_defaults(func=run_growth)
+    c = suites.add_parser("coupling", help="how the optimum couples the samples; IPM iterations "
+                          "against T (~3 min)",
+                          description="Pinned samples, window relaxations and stage-1 "
+                          "iterations (banded IPM and Clarabel) of the 2 x 2 trajectory at "
+                          "T = 628, 3,000 and 10,000.")
+    c.add_argument("--out", default=str(_ROOT / "benchmarks" / "results"), metavar="DIR",
+                   help="output folder (default: benchmarks/results)")
+    c.add_argument("--lengths", type=int, nargs="+", metavar="T",
+                   help="trajectory lengths (default: 628 3000 10000)")
+    c.set_defaults(func=run_coupling)
     return p
 
 
@@ -85,6 +96,15 @@ def run_growth(args) -> int:
     paper = _benchmarks()
     paper.run_growth_benchmark(args.out, case_timeout_s=args.case_timeout,
                                progress=_progress())
+    return 0
+
+
+def run_coupling(args) -> int:
+    _benchmarks()  # puts the repository on sys.path if needed
+    from benchmarks import coupling
+
+    kw = {"lengths": args.lengths} if args.lengths else {}
+    coupling.run_coupling_benchmark(args.out, progress=_progress(), **kw)
     return 0
 
 

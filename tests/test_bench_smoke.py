@@ -107,3 +107,21 @@ def test_growth_study_quick(tmp_path):
             a = allocate(paper.load_problem(c["layout"], c["T"]), "penalty", w=c["w"],
                          horizon="trajectory", gap_tol=paper.GROWTH_GAP_TOL)
             assert a.V == pytest.approx(c["V"], rel=1e-7)
+
+
+def test_coupling_benchmark_windows_are_lower_bounds(tmp_path):
+    """``mcpm bench coupling`` on two short resamplings: every window relaxation is a lower
+    bound on the optimum and grows with the window (nested windows, more rows); the worst
+    sample is pinned; both IPMs report their stage-1 iterations; the tables are written."""
+    from mcpm_cli.main import main
+
+    assert main(["bench", "coupling", "--lengths", "120", "200", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "coupling.json").read_text())
+    assert [c["T"] for c in summary["cases"]] == [120, 200]
+    for case in summary["cases"]:
+        assert case["gap"] <= 1e-7 and 1 <= case["pinned"] <= case["T"]
+        ratios = [win["ratio"] for win in case["windows"]]
+        assert all(r <= 1.0 + 1e-7 for r in ratios)
+        assert all(b >= a - 1e-7 for a, b in zip(ratios[:-1], ratios[1:], strict=True))
+        assert case["ipm_iterations"] > 0 and case["clarabel_iterations"] > 0
+    assert "Window relaxations" in (tmp_path / "coupling.md").read_text()
