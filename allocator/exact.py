@@ -81,7 +81,10 @@ STAGE2_PRIMAL_SAMPLES = 5000
 divided by ``w``: a residual ``r`` of a mutation row lets the forces' ``V`` exceed the LP's by
 ``w r``. Measured on 2x2, w = 500: at T = 30,000 the forces exceeded the stage-1 cap by 1.1e-8
 without it (certificate 3.7e-8) and held it with it (2.5e-9, 104 s instead of 95 s). Not below:
-on 4x4 at T = 628 it cost stage 2's dual accuracy and doubled the time (21 s to 39 s)."""
+on 4x4 at T = 628 it cost stage 2's dual accuracy and doubled the time (21 s to 39 s). Below,
+stage 2 is re-solved with it when its forces exceed the cap by more than the gap tolerance
+although the LP's ``S`` held it (a window of 3,001 samples of the trajectory resampled to
+30,000: 1.9e-7 without it; with it, 32 iterations instead of 36 and no excess)."""
 PARALLEL_STAGES = True
 """With the banded IPM, solve the weighted stage 2 (``min M S + mean_t V_t``, which does not need
 the stage-1 value) in a second thread while stage 1 runs. Its compiled kernels release the GIL,
@@ -296,14 +299,15 @@ def _explain_infeasible(problem, t, err) -> InfeasibleError:
 # ------------------------------------------------------------------ trajectory horizon
 def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str, tol: float,
                  penalty: float = STAGE2_PENALTY, delta: float | None = None,
-                 progress: _StageProgress | None = None):
+                 progress: _StageProgress | None = None, tight_primal: bool | None = None):
     """One stage of a trajectory LP -> ``(forces or None, dual bound [N], info)``.
 
     ``ipm`` solves the block-banded null-space form (:mod:`allocator.formulations.staged`);
     the general LP backends solve the sparse direct form (:mod:`allocator.formulations.direct`).
     Stage 2 is the exact-penalty form ``min M S + mean_t V_t``; the returned bound is then on
     ``sum_t V_t`` under ``V <= cap``: ``T (d - M cap)``. ``progress`` (ipm only) is told of
-    every iteration.
+    every iteration. ``tight_primal`` (ipm, penalty stage 2): run to a primal tolerance divided
+    by ``w``; ``None`` means from ``STAGE2_PRIMAL_SAMPLES`` samples on.
     """
     t0 = time.perf_counter()
     if solver == "ipm":
@@ -325,7 +329,9 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
             kw.update(refine=3, refine_gap=np.inf)
         # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
         # multipliers suffices, without the IPM's projection to exact dual feasibility
-        if stage == 2 and kind == "penalty" and problem.n_samples >= STAGE2_PRIMAL_SAMPLES:
+        if tight_primal is None:
+            tight_primal = problem.n_samples >= STAGE2_PRIMAL_SAMPLES
+        if stage == 2 and kind == "penalty" and tight_primal:
             # a residual r of a mutation row lets the forces' V exceed the LP's by w r, and
             # stage 2 must hold V within STAGE2_TOLERANCE of the stage-1 value
             kw["primal_tol"] = min(tol, IPM_TOLERANCE) / max(1.0, param)
@@ -334,7 +340,8 @@ def _solve_stage(problem, kind: str, param: float, stage: int, cap, solver: str,
         sol = solve_staged(slp, tol=min(tol, IPM_TOLERANCE), certify=stage == 1,
                            max_iter=ipm_max_iter(problem.n_samples), **kw)
         info = {"iterations": sol.iterations, "status": sol.status,
-                "solve_time": sol.solve_time, "build_time": tb}
+                "solve_time": sol.solve_time, "build_time": tb,
+                "tight_primal": "primal_tol" in kw}
         if sol.status == "infeasible":
             return None, None, info
         if not np.isfinite(sol.y).all():
@@ -412,12 +419,16 @@ def _two_stages(problem, kind, param, solver, gap_tol, bars):
     cap = V1 * (1.0 + STAGE2_TOLERANCE)
     M = stage2_penalty(problem.n_samples)
     tries = []  # (penalty, iterations) of every stage-2 solve
-    for penalty in (M, *(f * M for f in STAGE2_PENALTY_RETRIES)):
-        if first is not None and penalty == M:
+    penalties = [M, *(f * M for f in STAGE2_PENALTY_RETRIES)]
+    tight = None  # stage 2's primal tolerance: by the number of samples, until found too loose
+    k = 0
+    while True:
+        penalty = penalties[k]
+        if first is not None and not tries:
             F, dual2, info2 = first
         else:
             F, dual2, info2 = _solve_stage(problem, kind, param, 2, cap, solver, gap_tol,
-                                           penalty, delta, bars)
+                                           penalty, delta, bars, tight)
         if F is None:
             raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's "
                                   "forces satisfy it", info2["status"])
@@ -431,13 +442,24 @@ def _two_stages(problem, kind, param, solver, gap_tol, bars):
         S2 = info2.get("global")
         if S2 is not None and S2 <= cap:
             # the LP held S within the cap: the forces exceed it by the primal residual of its
-            # rows (times w for the mutation rows), which a larger penalty does not shrink
+            # rows (times w for the mutation rows), which a larger penalty does not shrink but
+            # a tighter primal tolerance does
+            excess = (V2 - cap) / cap
+            if excess > gap_tol and kind == "penalty" and not info2.get("tight_primal", True):
+                _log.info("stage 2 held S within the stage-1 cap but its forces exceed it by "
+                          "%.2e relative (primal residual): re-solving it to a primal "
+                          "tolerance / w", excess)
+                tight = True
+                continue
             _log.info("stage 2 held S within the stage-1 cap; its forces exceed it by %.2e "
-                      "relative (primal residual)", (V2 - cap) / cap)
+                      "relative (primal residual)", excess)
             break
         _log.info("stage 2 let V rise above the stage-1 cap by %.2e relative (S %.2e above): "
                   "penalty %g too small", (V2 - cap) / cap,
                   np.nan if S2 is None else (S2 - cap) / cap, penalty)
+        k += 1
+        if k == len(penalties):
+            break
     info2["penalty"] = penalty
     info2["tries"] = tries
     info2["cap_excess"] = max(0.0, (V2 - cap) / cap)

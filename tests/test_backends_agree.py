@@ -215,3 +215,57 @@ def test_stage2_within_its_cap_is_not_resolved_for_a_residual_excess(monkeypatch
     assert a.info["stage2"]["cap_excess"] == pytest.approx((a.V - cap) / cap)
     assert a.certificate.gap <= 1e-7
     assert a.certificate.objective == pytest.approx(a.V, rel=1e-15)
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_stage2_exceeding_the_cap_by_its_residual_is_resolved_to_a_tight_primal_tolerance(
+        monkeypatch, parallel):
+    """Stage 2 whose LP kept S within the cap but whose forces exceed it by more than the gap
+    tolerance (the primal residual of the mutation rows, times w) is solved again to a primal
+    tolerance divided by w (the penalty is not raised), and that answer is returned."""
+    import allocator.exact as exact
+
+    prob = random_problem(T=20, n=12, seed=6)
+    w = 100.0
+    solve = exact._solve_stage
+    calls = []
+
+    def loose(*args, **kwargs):
+        F, dual, info = solve(*args, **kwargs)
+        if args[3] == 2:
+            calls.append(info["tight_primal"])
+        if args[3] == 2 and not info["tight_primal"]:  # as a loose primal residual would do
+            V_t = peak_force(F) + w * mutation(F)
+            t = int(np.argmax(V_t))
+            k = int(np.argmax(np.abs(F[t])))
+            C1 = prob.null_basis[t]
+            d = C1 @ C1[k]
+            F = F.copy()
+            F[t] += 1e-6 * V_t[t] * np.sign(F[t, k]) * d / d[k]
+        return F, dual, info
+
+    monkeypatch.setattr(exact, "_solve_stage", loose)
+    monkeypatch.setattr(exact, "PARALLEL_STAGES", parallel)
+    a = allocate(prob, "penalty", w=w, horizon="trajectory")
+    cap = a.info["stage1"]["V"] * (1 + exact.STAGE2_TOLERANCE)
+    assert calls == [False, True]
+    tries = a.info["stage2"]["tries"]
+    assert len(tries) == 2 and tries[0][0] == tries[1][0]  # same penalty, tighter tolerance
+    assert a.info["stage2"]["tight_primal"]
+    assert a.V <= cap * (1 + 1e-9) and a.certificate.gap <= 1e-7
+
+
+def test_window_of_a_finely_resampled_trajectory_is_certified():
+    """Regression: 3,001 samples of the paper's 2 x 2 trajectory resampled to 30,000 (a window
+    of ``mcpm bench coupling``). Stage 2's forces exceeded the stage-1 cap by 1.9e-7 through the
+    primal residual of the mutation rows times w, and the call raised NotOptimalError."""
+    from allocator import AllocationProblem
+    from dynamics import inverse_dynamics, paper_model, paper_trajectory
+
+    dyn = inverse_dynamics(paper_model("2x2"), paper_trajectory().resample(30000))
+    prob = AllocationProblem(dyn.J[6465:9466], dyn.b[6465:9466])
+    a = allocate(prob, "penalty", w=500.0, horizon="trajectory", progress=False)
+    assert a.certificate.gap <= 1e-7
+    assert a.V <= a.info["stage1"]["V"] * (1 + 1e-8) * (1 + 1e-9)
+    r = a.residuals(prob)
+    assert r["dynamics_relative"] <= 1e-12
