@@ -183,6 +183,19 @@ def test_stage2_penalty_is_raised_until_V_keeps_the_stage1_optimum(monkeypatch):
     assert traj.info["stage2"]["sum_V"] == pytest.approx(ref.info["stage2"]["sum_V"], rel=1e-7)
 
 
+def _push_worst_peak(prob, F, w, rel):
+    """``F`` with the peak leg of its worst sample pushed out by ``rel`` of that sample's
+    ``V_t``, along the null space (the dynamics still hold)."""
+    V_t = peak_force(F) + w * mutation(F)
+    t = int(np.argmax(V_t))
+    k = int(np.argmax(np.abs(F[t])))
+    C1 = prob.null_basis[t]
+    d = C1 @ C1[k]
+    F = F.copy()
+    F[t] += rel * V_t[t] * np.sign(F[t, k]) * d / d[k]
+    return F
+
+
 def test_stage2_within_its_cap_is_not_resolved_for_a_residual_excess(monkeypatch):
     """Stage 2 whose LP kept S within the cap but whose forces exceed it slightly (the rows'
     primal residual, times w) is accepted without raising the penalty; the excess is reported
@@ -195,14 +208,8 @@ def test_stage2_within_its_cap_is_not_resolved_for_a_residual_excess(monkeypatch
 
     def nudged(*args, **kwargs):
         F, dual, info = solve(*args, **kwargs)
-        if args[3] == 2:  # stage 2: push the peak leg of the worst sample out, in the null space
-            V_t = peak_force(F) + w * mutation(F)
-            t = int(np.argmax(V_t))
-            k = int(np.argmax(np.abs(F[t])))
-            C1 = prob.null_basis[t]
-            d = C1 @ C1[k]
-            F = F.copy()
-            F[t] += 1e-10 * V_t[t] * np.sign(F[t, k]) * d / d[k]
+        if args[3] == 2:
+            F = _push_worst_peak(prob, F, w, 1e-10)
         return F, dual, info
 
     monkeypatch.setattr(exact, "_solve_stage", nudged)
@@ -235,13 +242,7 @@ def test_stage2_exceeding_the_cap_by_its_residual_is_resolved_to_a_tight_primal_
         if args[3] == 2:
             calls.append(info["tight_primal"])
         if args[3] == 2 and not info["tight_primal"]:  # as a loose primal residual would do
-            V_t = peak_force(F) + w * mutation(F)
-            t = int(np.argmax(V_t))
-            k = int(np.argmax(np.abs(F[t])))
-            C1 = prob.null_basis[t]
-            d = C1 @ C1[k]
-            F = F.copy()
-            F[t] += 1e-6 * V_t[t] * np.sign(F[t, k]) * d / d[k]
+            F = _push_worst_peak(prob, F, w, 1e-6)
         return F, dual, info
 
     monkeypatch.setattr(exact, "_solve_stage", loose)
