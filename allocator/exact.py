@@ -63,10 +63,10 @@ IPM_TOLERANCE = 1e-9
 """Target tolerance of the banded IPM. Its normal equations floor near 1e-8 at T ~ 1e3, so it
 may stop short on its own test; the result is then certified from the forces against a valid
 dual bound at ``gap_tol`` (see :class:`_IPMBound`)."""
-IPM_MAX_ITER = 100
+IPM_MAX_ITER = 300
 """Iteration limit of the banded IPM per stage, plus one per ``IPM_MAX_ITER_SAMPLES`` samples
 (:func:`ipm_max_iter`)."""
-IPM_MAX_ITER_SAMPLES = 500
+IPM_MAX_ITER_SAMPLES = 200
 IPM_RETRY_DELTAS = (None, 1e-8, 1e-12)
 """Dual regularisations of the banded IPM tried in turn until stage 1 is certified (``None``:
 its default). The IPM's end game is sensitive to it; each retry costs one stage-1 solve."""
@@ -117,7 +117,11 @@ def ipm_max_iter(n_samples: int) -> int:
     Newton steps move only a few samples per iteration, so the steps shorten in the middle
     phase (measured on 2x2, w = 500: typical steps 0.4-0.6 at T = 3,000, 0.3-0.5 at 10,000 and
     0.13-0.2 at 100,000; stage 1 converged in 30, 37 and 102 iterations, stage 2 at T = 100,000
-    in 92), so the former fixed limit of 100 was too tight there.
+    in 92), so the former fixed limit of 100 was too tight there. The weight matters as much:
+    at T = 6,000 and w = 100 a front walked one sample per iteration and stage 1 needed 165
+    iterations (Clarabel: 129, against 43 at w = 500), so the limit of 112 (``100 + T // 500``)
+    raised NotOptimalError at a gap of 6e-7. An iterate that stops improving ends the solve
+    earlier (the IPM's stall test), so a generous limit costs only runs still converging.
     """
     return IPM_MAX_ITER + int(n_samples) // IPM_MAX_ITER_SAMPLES
 
