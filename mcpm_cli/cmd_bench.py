@@ -1,6 +1,7 @@
 """``mcpm bench paper``: the paper benchmark (Section 5.2, Figs. 8-13), tables and figures;
 ``mcpm bench growth``: the whole growth study (every case measured); ``mcpm bench coupling``:
-how the whole-trajectory optimum couples the samples (:mod:`benchmarks.coupling`).
+how the whole-trajectory optimum couples the samples (:mod:`benchmarks.coupling`);
+``mcpm bench robustness``: a sweep of trajectory allocations (:mod:`benchmarks.robustness`).
 
 Runs :func:`benchmarks.paper.run_paper_benchmark` and writes PNG figures, Markdown tables,
 ``results.csv``, ``summary.json`` and ``findings.md`` to ``--out`` (default
@@ -63,6 +64,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     c.add_argument("--lengths", type=int, nargs="+", metavar="T",
                    help="trajectory lengths (default: 628 3000 10000)")
     c.set_defaults(func=run_coupling)
+    r = suites.add_parser("robustness", help="the trajectory allocation over many w, K, lengths "
+                          "and windows (~12 min); exit 1 if a case is not certified",
+                          description="Certified or not, gap, iterations and time of the "
+                          "whole-trajectory allocation over a sweep of cases.")
+    r.add_argument("--out", default=str(_ROOT / "benchmarks" / "results"), metavar="DIR",
+                   help="output folder (default: benchmarks/results)")
+    r.set_defaults(func=run_robustness)
     return p
 
 
@@ -106,6 +114,14 @@ def run_coupling(args) -> int:
     kw = {"lengths": args.lengths} if args.lengths else {}
     coupling.run_coupling_benchmark(args.out, progress=_progress(), **kw)
     return 0
+
+
+def run_robustness(args) -> int:
+    _benchmarks()
+    from benchmarks import robustness
+
+    summary = robustness.run_robustness_benchmark(args.out, progress=_progress())
+    return 0 if all(r["status"] == "certified" for r in summary["cases"]) else 1
 
 
 def run(args) -> int:

@@ -125,3 +125,21 @@ def test_coupling_benchmark_windows_are_lower_bounds(tmp_path):
         assert all(b >= a - 1e-7 for a, b in zip(ratios[:-1], ratios[1:], strict=True))
         assert case["ipm_iterations"] > 0 and case["clarabel_iterations"] > 0
     assert "Window relaxations" in (tmp_path / "coupling.md").read_text()
+
+
+def test_robustness_sweep_reports_certified_cases_and_errors(tmp_path):
+    """The sweep certifies ordinary cases and reports, without stopping, one it cannot solve
+    (a mutation bound below the least mutation of the trajectory: infeasible)."""
+    from benchmarks import robustness
+    from benchmarks.robustness import Case
+
+    cases = [Case("2x2", 150, "penalty", 500.0), Case("2x2", 150, "penalty", 500.0, (20, 90)),
+             Case("1x2", 150, "constrained", 1e-6)]
+    summary = robustness.run_robustness_benchmark(tmp_path, cases)
+    ok, window, bad = summary["cases"]
+    assert ok["status"] == window["status"] == "certified"
+    assert ok["gap"] <= 1e-7 and window["samples"] == 70
+    assert window["objective"] <= ok["objective"] * (1 + 1e-7)  # a window relaxes the LP
+    assert bad["status"].startswith("InfeasibleError")
+    text = (tmp_path / "robustness.md").read_text()
+    assert "2 of 3 cases certified" in text
