@@ -7,9 +7,9 @@ as a user would pass a part of a longer recording), and tabulates for each case 
 was certified, its gap, the stage-1 iterations, the stage-2 solves (penalty, iterations) and
 the wall time. A case that raises is reported with its error, never skipped.
 
-Two defects were found this way and fixed: a 3,001-sample window whose stage-2 forces
-exceeded the stage-1 cap by their primal residual, and an iteration limit too tight for
-``w = 100`` at ``T = 6,000``.
+It guards two defects fixed in the fifth session: a 3,001-sample window whose stage-2 forces
+exceeded the stage-1 cap by their primal residual (found by ``mcpm bench coupling``), and an
+iteration limit too tight for ``w = 100`` at ``T = 6,000`` (found by this sweep).
 
 Writes ``robustness.md`` and ``robustness.json`` to the output folder.
 """

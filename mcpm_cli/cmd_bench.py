@@ -65,7 +65,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="trajectory lengths (default: 628 3000 10000)")
     c.set_defaults(func=run_coupling)
     r = suites.add_parser("robustness", help="the trajectory allocation over many w, K, lengths "
-                          "and windows (~12 min); exit 1 if a case is not certified",
+                          "and windows (~8 min); exit 1 if a case is not certified",
                           description="Certified or not, gap, iterations and time of the "
                           "whole-trajectory allocation over a sweep of cases.")
     r.add_argument("--out", default=str(_ROOT / "benchmarks" / "results"), metavar="DIR",
@@ -74,7 +74,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _progress():
+def _progress(desc: str = "bench paper"):
     """A stage callback: tqdm on a terminal, else a timestamped line per stage on stderr."""
     t0 = time.perf_counter()
     if sys.stderr.isatty():
@@ -83,7 +83,7 @@ def _progress():
         except ImportError:
             tqdm = None
         if tqdm is not None:
-            bar = tqdm(desc="bench paper", unit="stage", file=sys.stderr, leave=True)
+            bar = tqdm(desc=desc, unit="stage", file=sys.stderr, leave=True)
 
             def cb(msg: str) -> None:
                 bar.set_postfix_str(msg[:70], refresh=False)
@@ -103,7 +103,7 @@ def _progress():
 def run_growth(args) -> int:
     paper = _benchmarks()
     paper.run_growth_benchmark(args.out, case_timeout_s=args.case_timeout,
-                               progress=_progress())
+                               progress=_progress("bench growth"))
     return 0
 
 
@@ -112,7 +112,7 @@ def run_coupling(args) -> int:
     from benchmarks import coupling
 
     kw = {"lengths": args.lengths} if args.lengths else {}
-    coupling.run_coupling_benchmark(args.out, progress=_progress(), **kw)
+    coupling.run_coupling_benchmark(args.out, progress=_progress("bench coupling"), **kw)
     return 0
 
 
@@ -120,7 +120,8 @@ def run_robustness(args) -> int:
     _benchmarks()
     from benchmarks import robustness
 
-    summary = robustness.run_robustness_benchmark(args.out, progress=_progress())
+    summary = robustness.run_robustness_benchmark(args.out,
+                                                 progress=_progress("bench robustness"))
     return 0 if all(r["status"] == "certified" for r in summary["cases"]) else 1
 
 
