@@ -1031,8 +1031,9 @@ def run_growth_benchmark(out_dir=RESULTS_DIR, case_timeout_s: float = 3600.0,
     growth``. Writes ``growth_full.md`` and ``growth_full.json`` into ``out_dir``.
 
     Each case runs in a fresh process with ``case_timeout_s``; on this 2-core machine the
-    whole study takes about 20 min (measured: 20 min 17 s), dominated by the 2 x 2 trajectory
-    at T = 100,000 (12 min) and 6 x 6 (7 min).
+    whole study takes 20-25 min (measured: 20 min 17 s, and 25 min 22 s with the machine about
+    15 % slower), dominated by the 2 x 2 trajectory at T = 100,000 (12-15 min) and 6 x 6
+    (7-9 min).
     """
     cfg = config or BenchmarkConfig.full()
     cfg = replace(cfg, growth_budget_s=1e9, growth_case_timeout_s=case_timeout_s)

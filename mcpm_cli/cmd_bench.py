@@ -46,7 +46,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="small subset for smoke tests (< 60 s)")
     q.add_argument("--skip-growth", action="store_true", help="skip the growth study")
     q.set_defaults(func=run)
-    g = suites.add_parser("growth", help="the whole growth study, every case measured (~20 min)",
+    g = suites.add_parser("growth", help="the whole growth study, every case measured (~20-25 min)",
                           description="Time and peak memory of the exact allocation for T up "
                           "to 100,000 and layouts up to 6 x 6, each case in a fresh process.")
     g.add_argument("--out", default=str(_ROOT / "benchmarks" / "results"), metavar="DIR",
