@@ -12,6 +12,7 @@ __all__ = [
     "InfeasibleError",
     "SolverError",
     "NotOptimalError",
+    "NumericalError",
 ]
 
 
@@ -69,3 +70,11 @@ class SolverError(AllocationError):
 
 class NotOptimalError(SolverError):
     """The backend stopped short of a certified optimum (gap or residuals too large)."""
+
+
+class NumericalError(SolverError):
+    """A backend's linear algebra broke down: a non-finite iterate or a failed factorisation.
+
+    The banded interior-point method catches it and ends with ``Status.NUMERICAL_ERROR``, so
+    a caller of :func:`~allocator.allocate` sees it as a :class:`NotOptimalError`.
+    """

@@ -9,7 +9,7 @@ import numpy as np
 
 from .metrics import mutation, peak_force
 
-__all__ = ["Status", "Allocation", "Certificate"]
+__all__ = ["Status", "Allocation", "Certificate", "StageReport", "TrajectoryReport"]
 
 
 class Status(enum.Enum):
@@ -24,6 +24,8 @@ class Status(enum.Enum):
     INFEASIBLE = "infeasible"
     UNBOUNDED = "unbounded"
     MAX_ITER = "max_iter"
+    NUMERICAL_ERROR = "numerical_error"
+    """The backend's linear algebra broke down (non-finite values, failed factorisation)."""
     ERROR = "error"
 
 
@@ -50,6 +52,81 @@ class Certificate:
 
 
 @dataclass(frozen=True)
+class StageReport:
+    """How one stage of a whole-trajectory solve went.
+
+    Attributes
+    ----------
+    stage : int
+        1 (the certified optimum of ``V`` or ``H``) or 2 (the tie-break, ``min sum_t V_t``).
+    objective : float [N]
+        Stage 1: ``max_t V_t`` (or ``H``) of its forces; stage 2: ``sum_t V_t`` of the returned
+        forces.
+    bound : float or None [N]
+        Valid lower bound on that objective (stage 2: under the stage-1 cap).
+    gap : float
+        ``(objective - bound) / max(|objective|, 1)`` (``nan`` without a bound).
+    iterations : int
+        Backend iterations, summed over every attempt.
+    status : Status
+        The backend's status of the attempt that was kept.
+    solve_time, build_time : float [s]
+        Summed over every attempt.
+    global_value : float or None [N]
+        The LP's own global scalar: stage 1 the value ``S``, stage 2 the capped ``S``.
+    delta : float or None
+        Stage 1, banded IPM: the dual regularisation of the attempt kept (``None``: default).
+    penalty : float or None
+        Stage 2: the weight ``M`` of the cap slack in the solve kept.
+    tries : tuple of (float, int)
+        Stage 2: ``(M, iterations)`` of every solve, in order.
+    cap_excess : float
+        Stage 2: relative excess of the returned forces' ``V`` over the stage-1 cap (>= 0).
+    tight_primal : bool
+        Stage 2, banded IPM: run to the primal tolerance ``ipm_tol / w``.
+    """
+
+    stage: int
+    objective: float
+    bound: float | None
+    gap: float
+    iterations: int
+    status: Status
+    solve_time: float
+    build_time: float
+    global_value: float | None = None
+    delta: float | None = None
+    penalty: float | None = None
+    tries: tuple[tuple[float, int], ...] = ()
+    cap_excess: float = 0.0
+    tight_primal: bool = False
+
+
+@dataclass(frozen=True)
+class TrajectoryReport:
+    """The two stages of a whole-trajectory solve (:class:`Allocation.trajectory`).
+
+    Attributes
+    ----------
+    stage1, stage2 : StageReport
+    parallel_stages : bool
+        Whether stage 2 ran in a second thread while stage 1 ran.
+    max_mutation : float or None [N]
+        ``K`` of the constrained form.
+    """
+
+    stage1: StageReport
+    stage2: StageReport
+    parallel_stages: bool = False
+    max_mutation: float | None = None
+
+    @property
+    def iterations(self) -> int:
+        """Iterations of both stages."""
+        return self.stage1.iterations + self.stage2.iterations
+
+
+@dataclass(frozen=True)
 class Allocation:
     r"""Forces allocated along a trajectory.
 
@@ -73,7 +150,11 @@ class Allocation:
         samples of the per-sample gaps.
     solve_time, build_time : float [s]
     info : dict
-        Backend specifics (iterations, stage values, ...).
+        Backend specifics of the per-sample and family methods (iterations, per-sample gaps,
+        PSO history, ...).
+    trajectory : TrajectoryReport or None
+        The two stages of a whole-trajectory solve (``penalty`` or ``constrained`` with
+        horizon ``trajectory``).
     """
 
     forces: np.ndarray
@@ -87,6 +168,7 @@ class Allocation:
     solve_time: float = 0.0
     build_time: float = 0.0
     info: dict = field(default_factory=dict)
+    trajectory: TrajectoryReport | None = None
 
     # ---- per-sample figures (SPEC §4)
     @property

@@ -164,7 +164,7 @@ def penalty_solver(optimizer: str = "exact", pso_options=None, seed: int = 0) ->
     seed : int
     """
     if optimizer == "exact":
-        from . import allocate
+        from .api import allocate
 
         return lambda problem, w: allocate(problem, method="penalty", w=w, horizon="step")
     if optimizer == "pso":
@@ -202,7 +202,7 @@ def _progress(items: list, progress: bool | None):
 def _constrained(problem: AllocationProblem, K: float, w_max: float) -> Allocation:
     """The exact mutation-constrained optimum; :class:`WeightSearchError` if ``K`` is
     unreachable (then no ``w`` can meet it either)."""
-    from . import allocate
+    from .api import allocate
 
     message = (
         f"max mutation K = {K:g} N is below the least mutation any force history "

@@ -15,7 +15,7 @@ samples and rows, and factor the block-tridiagonal normal matrix with a block Ch
 :math:`O(T p^3)`. All of them release the GIL.
 
 Only imported when numba is installed; :mod:`allocator.backends.banded_ipm` falls back to its
-numpy/LAPACK implementation otherwise (or when ``MCPM_IPM_KERNELS=numpy``).
+numpy/LAPACK implementation otherwise (or when ``Settings.kernels="numpy"``).
 """
 
 from __future__ import annotations
@@ -25,15 +25,12 @@ import numpy as np
 from scipy.linalg import blas as _blas
 from scipy.linalg import lapack as _lapack
 
-__all__ = ["LegKernelOperator", "BlockFactor", "KernelNumericalError"]
+from ..errors import NumericalError
+
+__all__ = ["LegKernelOperator", "BlockFactor"]
 
 _FM = {"reassoc", "contract"}  # let LLVM vectorise reductions; no finite-math assumptions
 _JIT = dict(nogil=True, cache=True, fastmath=_FM, error_model="numpy")
-
-
-class KernelNumericalError(RuntimeError):
-    """The normal matrix is not finite, or the block Cholesky met a non-positive pivot at every
-    regularisation tried."""
 
 
 # ------------------------------------------------------------------------------- products
@@ -378,14 +375,6 @@ def _btchol(Md, Mo, sc, reg, L, WT):  # pragma: no cover - compiled
     return 0
 
 
-BLAS_MIN_BLOCK = 160
-"""Blocks of at least this size (``p``, variables per sample) are factored through LAPACK/BLAS
-(:func:`_btchol_blas`) rather than the compiled loops of :func:`_btchol`. Measured: 6x6
-(``p = 212``), 0.96 s against 1.37 s per factorisation (one BLAS thread); but whole
-trajectories of 3x3 (``p = 50``) took 7.6 s against 3.6 s and 4x4 (``p = 92``) 32.8 s against
-23.8 s through BLAS (per-block call overhead, and two stage threads sharing OpenBLAS's)."""
-
-
 def _btchol_blas(Md, Mo, sc, reg, L, WT):
     """:func:`_btchol` with one ``dsyrk``, ``dpotrf`` and ``dtrsm`` per block (same contract).
 
@@ -506,8 +495,9 @@ class LegKernelOperator:
 
     kind = "numba"
 
-    def __init__(self, slp):
+    def __init__(self, slp, blas_min_block: int = 160):
         legs = slp.legs
+        self.blas_min_block = int(blas_min_block)
         self.T, self.r, self.p = slp.n_samples, slp.n_rows, slp.n_vars
         self.m = slp.n_null
         self.has_s = slp.has_global
@@ -572,7 +562,8 @@ class LegKernelOperator:
         """
         if getattr(self, "_fbuf", None) is None:
             self._fbuf = (np.empty((self.T, self.p, self.p)), np.empty((self.T, self.p, self.p)))
-        return BlockFactor(*self.normal(D, _reuse=True), self.has_s, reg, buffers=self._fbuf)
+        return BlockFactor(*self.normal(D, _reuse=True), self.has_s, reg, buffers=self._fbuf,
+                           blas_min_block=self.blas_min_block)
 
 
 class BlockFactor:
@@ -581,31 +572,33 @@ class BlockFactor:
     ``K`` is Jacobi-scaled to unit diagonal, so ``reg`` is relative; it is raised a
     hundredfold while a pivot is not positive (at most 8 times). ``buffers``: optional
     ``(L, WT)`` arrays ``(T, p, p)`` to hold the factor (overwritten). Blocks of
-    ``BLAS_MIN_BLOCK`` or more are factored through LAPACK (:func:`_btchol_blas`).
+    ``blas_min_block`` or more variables are factored through LAPACK (:func:`_btchol_blas`;
+    per-block call overhead makes it slower below, see ``Settings.blas_min_block``).
     """
 
-    def __init__(self, Md, Mo, k, kappa, has_s: bool, reg: float = 1e-13, buffers=None):
+    def __init__(self, Md, Mo, k, kappa, has_s: bool, reg: float = 1e-13, buffers=None,
+                 blas_min_block: int = 160):
         T, p, _ = Md.shape
         self.shape = (T, p)
         diag = np.diagonal(Md, axis1=1, axis2=2)
         if not (np.isfinite(diag).all() and (diag > 0).any()):
-            raise KernelNumericalError("normal matrix is not finite or has no positive diagonal")
+            raise NumericalError("ipm", "normal matrix is not finite or has no positive diagonal")
         self.sc = np.ascontiguousarray(1.0 / np.sqrt(np.maximum(diag, 1e-30 * float(diag.max()))))
         if buffers is None:
             buffers = (np.empty((T, p, p)), np.empty((T, p, p)))
         self.L, self.WT = buffers  # (T, p, p) each, overwritten
         self.WT[0] = 0.0
         delta = reg
-        chol = _btchol_blas if p >= BLAS_MIN_BLOCK else _btchol
+        chol = _btchol_blas if p >= blas_min_block else _btchol
         for _ in range(8):
             info = chol(Md, Mo, self.sc, delta, self.L, self.WT)
             if info == 0:
                 break
             if info < 0:
-                raise KernelNumericalError("normal matrix is not finite")
+                raise NumericalError("ipm", "normal matrix is not finite")
             delta *= 100.0
         else:
-            raise KernelNumericalError(f"block Cholesky failed (pivot {info})")
+            raise NumericalError("ipm", f"block Cholesky failed (pivot {info})")
         self.delta = delta
         self.has_s = has_s
         if has_s:

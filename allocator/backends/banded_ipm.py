@@ -15,7 +15,7 @@ Each Mehrotra predictor-corrector iteration solves the normal equations
 (compiled kernels, or LAPACK/BLAS per block for large blocks; the numpy path assembles LAPACK
 banded storage, bandwidth ``2p - 1``, for ``dpbtrf``). The column of ``s`` (an arrow) is
 eliminated by a Schur complement: one extra right-hand side per factorisation. The factor is
-not regularised beyond rounding (:data:`FACTOR_REG`); it preconditions an iterative refinement
+not regularised beyond rounding (``Settings.ipm_factor_reg``); it preconditions an iterative refinement
 of every late Newton direction against the unreduced system (:func:`_kkt_refine`), which keeps
 the dual residual near 1e-14 however long the trajectory. Cost per iteration is
 :math:`O(T (r p^2 + p^3))`.
@@ -30,34 +30,23 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
 
+from ..errors import NumericalError
 from ..formulations.staged import StagedLP
+from ..result import Status
+from ..settings import Settings
 
 __all__ = ["StagedSolution", "solve_staged"]
 
 log = logging.getLogger(__name__)
 
 _CHUNK = 2048  # samples per block of the vectorised products (bounds temporaries)
-DELTA = 1e-10  # default dual regularisation (see solve_staged)
-FACTOR_REG = 1e-17
-"""Relative regularisation of the Newton systems' factor (on the Jacobi-scaled normal matrix,
-below rounding: in effect none until a pivot fails, when it is raised a hundredfold). The
-factor only preconditions the refinement of :func:`_kkt_refine`, and any larger value slows it
-on degenerate LPs: measured on 2x2 at T = 3,000, with ``1e-13`` each refinement step shrank
-the dual-equation residual by 0.75 only and the IPM stalled at a dual residual of 1e-6; with
-``1e-17``, by 1e-3 per step, and it stayed at 1e-14."""
-REFINE_FLOOR = 1e-14
-"""Refinement of a direction stops when its primal and dual equations hold to 1 % of the
-iterate's residuals or to this floor (relative to ``1 + |e|``, ``1 + |c|``; see _kkt_refine)."""
-REFINE_ALL_ENTRIES = 2e5
-"""Above this many rows (``T r``) every Newton direction gets up to 3 refinement steps; below,
-one once the gap is under 1e-3 (at T = 628 both certify 3e-10 and the latter is ~10 % faster)."""
 
 
 @dataclass(frozen=True)
@@ -75,16 +64,15 @@ class StagedSolution:
     dual_objective : float [N]
         Lower bound on the optimum from a dual-feasible multiplier (see ``certified``).
     iterations : int
-    status : str
-        ``"optimal"``, ``"max_iter"``, ``"numerical_error"``, ``"infeasible"`` or
-        ``"unbounded"``.
+    status : Status
+        ``OPTIMAL``, ``MAX_ITER``, ``NUMERICAL_ERROR``, ``INFEASIBLE`` or ``UNBOUNDED``.
     solve_time : float [s]
     primal_residual, dual_residual, gap : float
         Final relative primal/dual residuals and relative gap.
     lam : (T, r) or None
         Row multipliers (``>= 0``) of the best iterate, projected towards dual feasibility
         (:math:`A^\top\\lambda + c \approx 0`) and clipped at zero: with a box on the
-        variables, :func:`allocator.formulations.staged.rigorous_dual_bound` turns them into a
+        variables, :func:`allocator.formulations.staged.trajectory_dual_bound` turns them into a
         valid lower bound whatever their residual.
     certified : bool
         Whether ``dual_objective`` comes from a multiplier projected to exact dual feasibility
@@ -97,7 +85,7 @@ class StagedSolution:
     objective: float
     dual_objective: float
     iterations: int
-    status: str
+    status: Status
     solve_time: float
     primal_residual: float = np.nan
     dual_residual: float = np.nan
@@ -355,7 +343,6 @@ def _np_advance(v, dv, a, floor=1e-300):
 
 try:  # compiled kernels (optional: numba)
     from ._ipm_kernels import (
-        KernelNumericalError,
         LegKernelOperator,
         advance,
         affine_mu,
@@ -377,35 +364,24 @@ except ImportError:  # pragma: no cover - exercised only without numba
     corrector_target = _np_corrector_target
     advance = _np_advance
 
-    class KernelNumericalError(RuntimeError):
-        pass
-
 
 _Op = _DenseOperator | _LegOperator  # or LegKernelOperator (same interface)
 
-KERNELS = ("auto", "numba", "numpy")
-"""Kernel choices of :func:`solve_staged` (``"auto"``: numba if installed, unless the
-environment variable ``MCPM_IPM_KERNELS=numpy``)."""
 
-
-def _operator(slp: StagedLP, kernels: str = "auto"):
+def _operator(slp: StagedLP, settings: Settings):
     """The structured operator when the LP carries a leg-structure hint, else the dense one.
 
-    With a leg structure, ``kernels`` picks the compiled (numba) or the numpy implementation.
+    With a leg structure, ``settings.kernels`` picks the compiled (numba) or the numpy
+    implementation; ``"auto"`` is numba when it is installed.
     """
-    if kernels not in KERNELS:
-        raise ValueError(f"kernels must be one of {KERNELS}, got {kernels!r}")
     if slp.legs is None:
         return _DenseOperator(slp)
-    if kernels == "auto":
-        kernels = os.environ.get("MCPM_IPM_KERNELS", "numba")
-    if kernels == "numba":
-        if LegKernelOperator is None:
-            if os.environ.get("MCPM_IPM_KERNELS") == "numba":
-                raise ImportError("MCPM_IPM_KERNELS=numba but numba is not installed")
-            return _LegOperator(slp)
-        return LegKernelOperator(slp)
-    return _LegOperator(slp)
+    kernels = settings.kernels
+    if kernels == "numba" and LegKernelOperator is None:
+        raise ImportError("Settings.kernels='numba' but numba is not installed")
+    if kernels == "numpy" or LegKernelOperator is None:
+        return _LegOperator(slp)
+    return LegKernelOperator(slp, blas_min_block=settings.blas_min_block)
 
 
 # --------------------------------------------------------------------------- factorisation
@@ -430,13 +406,6 @@ def _banded(Md: np.ndarray, Mo: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(view).reshape(T * p, 2 * p).T  # [t, b, i] -> ab[i, t p + b]
 
 
-class _NumericalError(RuntimeError):
-    pass
-
-
-_NUMERICAL_ERRORS = (_NumericalError, KernelNumericalError)
-
-
 class _Factor:
     """Regularised Cholesky factor of the arrow matrix ``[[K, k], [k^T, kappa]]``.
 
@@ -449,7 +418,7 @@ class _Factor:
         self.shape = (T, p)
         diag = np.diagonal(Md, axis1=1, axis2=2)
         if not (np.isfinite(Md).all() and np.isfinite(Mo).all()) or not (diag > 0).any():
-            raise _NumericalError("normal matrix is not finite or has no positive diagonal")
+            raise NumericalError("ipm", "normal matrix is not finite or has no positive diagonal")
         sc = 1.0 / np.sqrt(np.maximum(diag, 1e-30 * float(diag.max())))
         Ms = Md * sc[:, :, None] * sc[:, None, :]
         Ms[:, np.arange(p), np.arange(p)] += reg
@@ -464,7 +433,7 @@ class _Factor:
             Ms[:, np.arange(p), np.arange(p)] += 99.0 * delta
             delta *= 100.0
         else:
-            raise _NumericalError(f"banded Cholesky failed (info={info})")
+            raise NumericalError("ipm", f"banded Cholesky failed (info={info})")
         if delta > reg:
             log.debug("banded Cholesky regularised to %.1e", delta)
         self.c = c
@@ -481,7 +450,7 @@ class _Factor:
     def _solve_k(self, rhs: np.ndarray) -> np.ndarray:
         x, info = lapack.dpbtrs(self.c, (self.scale * rhs)[:, None], lower=1, overwrite_b=1)
         if info != 0:
-            raise _NumericalError(f"banded solve failed (info={info})")
+            raise NumericalError("ipm", f"banded solve failed (info={info})")
         return self.scale * x[:, 0]
 
     def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
@@ -550,7 +519,7 @@ def _certified_dual(
         try:
             fac = op.factor(lam, reg=1e-14)
             vy, vs = _normal_solve(op, lam, fac, ry, rs, refine=2)
-        except _NUMERICAL_ERRORS:
+        except NumericalError:
             return -np.inf
         lam = lam - lam * op.apply(vy, vs)
         if lam.min() < 0:
@@ -646,61 +615,51 @@ def _search_direction(op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, refine, 
     return d, sigma
 
 
-def _solve_once(
+def solve_staged(
     slp: StagedLP,
-    tol: float = 1e-9,
-    max_iter: int = 100,
-    n_correctors: int = 2,
-    dual_tol: float = 1e-7,
-    delta: float = DELTA,
-    refine: int | None = None,
-    kernels: str = "auto",
-    refine_gap: float | None = None,
-    step_fraction: float = 0.99,
-    certify: bool = True,
+    settings: Settings | None = None,
+    *,
+    tol: float | None = None,
     primal_tol: float | None = None,
-    callback=None,
+    max_iter: int | None = None,
+    delta: float | None = None,
+    refine: int | None = None,
+    refine_gap: float | None = None,
+    certify: bool = True,
+    callback: Callable[[int, float, float, float], None] | None = None,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
     Parameters
     ----------
     slp : StagedLP
-    tol : float
+    settings : Settings, optional
+        The method's knobs (``ipm_*`` fields, ``kernels``, ``blas_min_block``); default
+        ``Settings()``. The keyword arguments below override them for one solve.
+    tol : float, optional
         Stop when the relative gap :math:`|p - d| / \max(|p|, |d|, 10^{-9})` and the relative
         primal residual :math:`\|Az + w - e\|_\infty / (1 + \|e\|_\infty)` are below it and
         the relative dual residual :math:`\|A^\top\lambda + c\|_\infty / (1 + \|c\|_\infty)`
-        is below ``dual_tol``.
-    max_iter : int
-    n_correctors : int
-        Maximum Gondzio centrality correctors per iteration.
-    dual_tol : float
-        Tolerance on the relative dual residual. The normal equations limit its accuracy to
-        about ``eps * max(D) * |dz|`` (``1e-8``--``1e-7`` on long trajectories), so it is looser
-        than ``tol`` by default; the final ``dual_objective`` is certified separately.
-    delta : float
-        Dual regularisation of the Newton systems: ``D = lam / (w + delta lam)`` (scaled
-        units). Residuals are always evaluated exactly, so it changes the path, not the
-        answer; it keeps the normal equations accurate enough on long trajectories
-        (``0`` gives the plain Mehrotra method).
-    refine, refine_gap : int, float or None
-        Largest number of refinement steps of the final direction of an iteration (against the
-        unreduced system, stopping early once it holds; see :func:`_kkt_refine`), applied once
-        the relative gap is below ``refine_gap``. ``None``: 3 and always for long problems
-        (``T r > REFINE_ALL_ENTRIES``), else 1 below a gap of 1e-3.
-    kernels : {"auto", "numba", "numpy"}
-        Linear algebra of leg-structured LPs: compiled kernels (block Cholesky) or numpy and
-        banded LAPACK (see :data:`KERNELS`).
-    step_fraction : float
-        Fraction of the step to the boundary taken each iteration.
-    primal_tol : float or None
+        is below ``settings.ipm_dual_tol`` (default ``settings.ipm_tol``). The normal
+        equations limit the dual residual's accuracy, so its tolerance is looser; the final
+        ``dual_objective`` is certified separately.
+    primal_tol : float, optional
         Tolerance on the relative primal residual (default ``tol``). A residual ``r`` of a row
         whose slack enters an objective with weight ``w`` (the mutation epigraph rows, in
         :math:`V_t = h_t + w u_t`) lets the recomputed objective exceed the LP's by ``w r``;
         callers pass ``tol / w`` where that matters. Below ``tol`` it is reached by weakening
-        the dual regularisation ``delta``, which costs dual accuracy on some LPs (4x4 at
-        T = 628, stage 2: the dual residual rose to 1e-2 and the solve took 62 iterations
-        instead of 58).
+        the dual regularisation, which costs dual accuracy on some LPs.
+    max_iter : int, optional
+        Iteration limit (default ``settings.max_iter(T)``).
+    delta : float, optional
+        Dual regularisation of the Newton systems, ``D = lam / (w + delta lam)`` in scaled
+        units (default ``settings.ipm_delta``). Residuals are always evaluated exactly, so it
+        changes the path, not the answer (``0`` gives the plain Mehrotra method).
+    refine, refine_gap : int, float, optional
+        Largest number of refinement steps of the final direction of an iteration (against the
+        unreduced system, stopping early once it holds; see :func:`_kkt_refine`), applied once
+        the relative gap is below ``refine_gap``. Default: 3 and always for long problems
+        (``T r > settings.ipm_refine_all_rows``), else 1 below a gap of 1e-3.
     certify : bool
         Project the final multipliers to exact dual feasibility for ``dual_objective`` (two
         extra factorisations). ``False`` leaves the raw LP dual value (``certified=False``);
@@ -713,28 +672,62 @@ def _solve_once(
     that should vanish at the optimum (stage 2 with a soft cap, see
     :func:`~allocator.formulations.staged.build_penalty_trajectory`); if it does not
     (``s > 1e-9`` relative to the cap), the penalty ``c_glob`` is raised a hundredfold and
-    the LP re-solved (at most twice).
+    the LP re-solved (at most ``settings.ipm_penalty_raises`` times).
 
     Returns
     -------
     StagedSolution
-        Objectives in N (times ``slp.objective_scale``).
+        Objectives in N (times ``slp.objective_scale``); ``iterations`` and ``solve_time``
+        summed over the re-solves.
     """
+    settings = Settings() if settings is None else settings
+    options = dict(
+        tol=settings.ipm_tol if tol is None else tol,
+        primal_tol=primal_tol,
+        max_iter=settings.max_iter(slp.n_samples) if max_iter is None else max_iter,
+        delta=settings.ipm_delta if delta is None else delta,
+        refine=refine,
+        refine_gap=refine_gap,
+        certify=certify,
+        callback=callback,
+    )
+    t0 = time.perf_counter()
+    its = 0
+    for _ in range(settings.ipm_penalty_raises + 1):
+        sol = _solve_once(slp, settings, **options)
+        its += sol.iterations
+        cap = slp.meta.get("cap_scaled")
+        if not slp.meta.get("exact_penalty") or sol.status != Status.OPTIMAL or cap is None:
+            break
+        if sol.s <= 1e-9 * max(abs(cap), 1.0):
+            break
+        log.info("banded IPM: exact-penalty slack %.3g > 0; raising the penalty", sol.s)
+        slp = dataclasses.replace(slp, c_glob=100.0 * slp.c_glob)
+    return dataclasses.replace(sol, iterations=its, solve_time=time.perf_counter() - t0)
+
+
+def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: float | None,
+                max_iter: int, delta: float, refine: int | None, refine_gap: float | None,
+                certify: bool, callback) -> StagedSolution:
+    """One interior-point solve (see :func:`solve_staged`)."""
+    n_correctors = settings.ipm_correctors
+    dual_tol = settings.ipm_dual_tol
+    step_fraction = settings.ipm_step_fraction
     t0 = time.perf_counter()
     ptol = tol if primal_tol is None else primal_tol
     if refine is None or refine_gap is None:
         # long problems lose accuracy in the normal equations: refine every direction more
-        big = slp.n_samples * slp.n_rows > REFINE_ALL_ENTRIES
+        big = slp.n_samples * slp.n_rows > settings.ipm_refine_all_rows
         refine = (3 if big else 1) if refine is None else refine
         refine_gap = (np.inf if big else 1e-3) if refine_gap is None else refine_gap
-    op = _operator(slp, kernels)
+    op = _operator(slp, settings)
     e = np.ascontiguousarray(slp.e, dtype=float)
     c = np.ascontiguousarray(slp.c, dtype=float)
     cg = float(slp.c_glob) if slp.has_global else 0.0
     e_norm = 1.0 + float(np.max(np.abs(e)))
     c_norm = 1.0 + max(float(np.max(np.abs(c))), abs(cg))
-    floors = (REFINE_FLOOR * e_norm, REFINE_FLOOR * c_norm)  # of the refinement's residuals
-    status, it = "max_iter", 0
+    floors = (settings.ipm_refine_floor * e_norm, settings.ipm_refine_floor * c_norm)  # of the refinement's residuals
+    status, it = Status.MAX_ITER, 0
     best: dict | None = None  # the iterate with the smallest max(gap, pres, dres)
     stall = 0
     pres_hist: list[float] = []
@@ -771,13 +764,13 @@ def _solve_once(
             else:
                 stall += 1
             if gap <= tol and pres <= ptol and dres <= dual_tol:
-                status = "optimal"
+                status = Status.OPTIMAL
                 break
             if _primal_infeasible(op, lam, e, c_norm):
-                status = "infeasible"
+                status = Status.INFEASIBLE
                 break
             if pobj < -1e10 * e_norm and pres < 1e-6:
-                status = "unbounded"
+                status = Status.UNBOUNDED
                 break
             if it == max_iter or (stall >= 5 and best["merit"] < 1e-5):
                 break
@@ -789,7 +782,7 @@ def _solve_once(
             if len(pres_hist) > 2 and pres > ptol and pres > 0.5 * pres_hist[-3]:
                 delta *= 0.01
             D = lam / (w + delta * lam)
-            fac = op.factor(D, reg=FACTOR_REG)
+            fac = op.factor(D, reg=settings.ipm_factor_reg)
             nref = refine if gap < refine_gap or pres > 1e-6 else 0
             d, sigma = _search_direction(
                 op, D, fac, w, lam, rp, ry, rs, mu, n_correctors, nref, delta, floors
@@ -800,46 +793,27 @@ def _solve_once(
             y, s = y + ap * d[0], s + ap * d[1]
             w, lam = advance(w, d[2], ap), advance(lam, d[3], ad)
             if w is None or lam is None or not (np.isfinite(y).all() and np.isfinite(s)):
-                raise _NumericalError("non-finite iterate")
-    except _NUMERICAL_ERRORS as err:
-        log.warning("banded IPM: %s at iteration %d", err, it)
-        status = "numerical_error"
-    if status in ("infeasible", "unbounded") or best is None:
+                raise NumericalError("ipm", "non-finite iterate")
+    except NumericalError as err:
+        log.info("banded IPM: %s at iteration %d", err, it)
+        status = Status.NUMERICAL_ERROR
+    if status in (Status.INFEASIBLE, Status.UNBOUNDED) or best is None:
         return _finish(slp, t0, status, it, None, -np.inf, False)
-    if status != "optimal":
+    if status != Status.OPTIMAL:
         ok = best["gap"] <= tol and best["pres"] <= ptol and best["dres"] <= dual_tol
-        status = "optimal" if ok else status
+        status = Status.OPTIMAL if ok else status
     dual = _certified_dual(op, best["lam"], best["w"], e, c, cg) if certify else -np.inf
     certified = bool(np.isfinite(dual))
-    if certified and status != "optimal":
+    if certified and status != Status.OPTIMAL:
         pobj = float(np.sum(c * best["y"])) + cg * best["s"]
         cgap = (pobj - dual) / max(abs(pobj), abs(dual), 1e-9)
         if best["pres"] <= ptol and 0 <= cgap <= tol:
-            status = "optimal"
+            status = Status.OPTIMAL
     if not certified:
         dual = -float(np.sum(e * best["lam"]))
         if certify:
             log.info("banded IPM: dual projection failed; dual objective is the raw LP dual")
     return _finish(slp, t0, status, it, best, dual, certified, c, cg, best["lam"])
-
-
-def solve_staged(slp: StagedLP, **options) -> StagedSolution:
-    t0 = time.perf_counter()
-    its = 0
-    for _ in range(3):
-        sol = _solve_once(slp, **options)
-        its += sol.iterations
-        cap = slp.meta.get("cap_scaled")
-        if not slp.meta.get("exact_penalty") or sol.status != "optimal" or cap is None:
-            break
-        if sol.s <= 1e-9 * max(abs(cap), 1.0):
-            break
-        log.info("banded IPM: exact-penalty slack %.3g > 0; raising the penalty", sol.s)
-        slp = dataclasses.replace(slp, c_glob=100.0 * slp.c_glob)
-    return dataclasses.replace(sol, iterations=its, solve_time=time.perf_counter() - t0)
-
-
-solve_staged.__doc__ = _solve_once.__doc__
 
 
 def _finish(slp, t0, status, it, best, dual, certified, c=None, cg=0.0, lam=None) -> StagedSolution:
@@ -851,7 +825,7 @@ def _finish(slp, t0, status, it, best, dual, certified, c=None, cg=0.0, lam=None
     pobj = float(np.sum(c * best["y"])) + cg * best["s"]
     log.info(
         "banded IPM: %s in %d iterations, %.3f s, objective %.10g, dual %.10g",
-        status,
+        status.value,
         it,
         elapsed,
         pobj * sc,

@@ -12,7 +12,6 @@ from .direct import build_direct_trajectory, direct_forces
 from .program import LinearProgram
 from .sample import SampleLP
 from .staged import (
-    CAP_PENALTY,
     StagedLP,
     build_constrained_trajectory,
     build_penalty_trajectory,
@@ -21,7 +20,6 @@ from .staged import (
 )
 
 __all__ = [
-    "CAP_PENALTY",
     "LinearProgram",
     "SampleLP",
     "StagedLP",

@@ -32,14 +32,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from .program import LinearProgram
-from .staged import CAP_PENALTY
 
 __all__ = ["build_direct_trajectory", "direct_forces"]
 
 
 def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
                             cap: float | None = None,
-                            penalty: float = CAP_PENALTY) -> LinearProgram:
+                            penalty: float = 1000.0) -> LinearProgram:
     """Build the direct-form LP.
 
     Parameters

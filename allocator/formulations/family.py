@@ -14,21 +14,22 @@ aggregated over the trajectory by ``max`` (:math:`\max_t V_t`) or ``sum``
 * ``force_norm="inf", aggregate="sum"`` with ``w = 0`` is the per-sample min-max (an LP).
 * ``force_norm="inf", mutation_norm="inf", aggregate="max"`` is the penalty trajectory LP.
 
-The ``sq2``/``sum`` QP can also be solved without cvxpy (``solver="osqp"`` or any qpsolvers
-backend) on matrices assembled directly.
+This module builds the programs: :func:`build_family_cvxpy` (any member, as a cvxpy problem)
+and :func:`build_family_qp` (the ``sq2``/``sum`` QP as plain matrices, for qpsolvers).
+:mod:`allocator.family_solve` solves them and certifies the result.
 """
 
 from __future__ import annotations
 
-import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
-from ..result import Allocation, Certificate, Status
+from ..errors import InvalidProblemError
 
-__all__ = ["solve_family", "family_value", "NORMS", "AGGREGATES"]
+__all__ = ["NORMS", "AGGREGATES", "FamilyCvxpy", "FamilyQP", "build_family_cvxpy",
+           "build_family_qp", "check_family", "family_value", "is_qp"]
 
 NORMS = ("inf", "2", "sq2")
 AGGREGATES = ("max", "sum")
@@ -65,32 +66,19 @@ def _difference(T: int, n: int) -> sp.csr_matrix:
                          shape=(m, T * n)).tocsr()
 
 
-def solve_family(problem, w: float = 0.0, solver: str | None = None,
-                 force_norm: str = "inf", mutation_norm: str = "inf", aggregate: str = "max",
-                 gap_tol: float = 1e-7) -> Allocation:
-    """Solve one member of the family over the whole trajectory.
-
-    Parameters
-    ----------
-    problem : AllocationProblem
-    w : float >= 0
-    solver : str, optional
-        cvxpy solver name (``"CLARABEL"``, ``"OSQP"``, ``"HIGHS"``, ...); for the QP member
-        also ``"osqp"``/``"clarabel"``/``"daqp"``... through qpsolvers (lower case).
-    force_norm, mutation_norm : {"inf", "2", "sq2"}
-    aggregate : {"max", "sum"}
-    """
+def check_family(force_norm: str, mutation_norm: str, aggregate: str) -> None:
+    """Raise :class:`InvalidProblemError` naming the first invalid option."""
     if force_norm not in NORMS:
         raise InvalidProblemError("force_norm", f"one of {NORMS}, got {force_norm!r}")
     if mutation_norm not in NORMS:
         raise InvalidProblemError("mutation_norm", f"one of {NORMS}, got {mutation_norm!r}")
     if aggregate not in AGGREGATES:
         raise InvalidProblemError("aggregate", f"one of {AGGREGATES}, got {aggregate!r}")
-    qp = force_norm == "sq2" and mutation_norm == "sq2" and aggregate == "sum"
-    if solver is not None and solver.islower() and qp:
-        return _solve_qp(problem, w, solver, gap_tol)
-    return _solve_cvxpy(problem, w, solver or "CLARABEL", force_norm, mutation_norm, aggregate,
-                        gap_tol)
+
+
+def is_qp(force_norm: str, mutation_norm: str, aggregate: str) -> bool:
+    """Whether the member is the ``sq2``/``sum`` QP (least norm plus squared mutation)."""
+    return force_norm == "sq2" and mutation_norm == "sq2" and aggregate == "sum"
 
 
 def _bounds_rows(problem):
@@ -101,31 +89,33 @@ def _bounds_rows(problem):
     return lo, hi, mm, T, n
 
 
-def _finish(problem, F, w, solver, force_norm, mutation_norm, aggregate, bound, t_solve,
-            t_build, gap_tol, info, source=None) -> Allocation:
-    from ..exact import verify
+@dataclass(frozen=True)
+class FamilyCvxpy:
+    """A family member as a cvxpy problem in scaled units (forces divided by ``scale``).
 
-    verify(problem, F, solver, gap_tol)
-    obj = family_value(F, w, force_norm, mutation_norm, aggregate)
-    fs = problem.force_scale
-    unit = fs**2 if "sq2" in (force_norm, mutation_norm) else fs
-    gap = (obj - bound) / max(abs(obj), unit * 1e-6)
-    # an interior-point optimum is accurate to the solver tolerance only: accept a gap of
-    # the order of gap_tol (relative), report it
-    if gap > gap_tol * 10:
-        raise NotOptimalError(solver, f"relative gap {gap:.2e} (objective {obj:.10g}, bound "
-                              f"{bound:.10g})")
-    cert = Certificate(obj, float(bound), max(float(gap), 0.0), source or f"{solver} dual")
-    info = {**info, "force_norm": force_norm, "mutation_norm": mutation_norm,
-            "aggregate": aggregate}
-    return Allocation(F, "family", solver, Status.OPTIMAL, w, "trajectory", obj, cert, t_solve,
-                      t_build, info)
+    Attributes
+    ----------
+    problem : cvxpy.Problem
+    tau : cvxpy.Variable (T, n)
+        Scaled forces.
+    scale : float [N]
+        Force scale; the objective is in ``scale`` (or ``scale**2`` for ``sq2`` norms).
+    squared : bool
+        Whether a norm is ``sq2`` (objective in N²).
+    """
+
+    problem: object
+    tau: object
+    scale: float
+    squared: bool
 
 
-def _solve_cvxpy(problem, w, solver, force_norm, mutation_norm, aggregate, gap_tol):
+def build_family_cvxpy(problem, w: float, force_norm: str, mutation_norm: str,
+                       aggregate: str) -> FamilyCvxpy:
+    """Build any member of the family over the whole trajectory as a cvxpy problem."""
     import cvxpy as cp
 
-    t0 = time.perf_counter()
+    check_family(force_norm, mutation_norm, aggregate)
     fs = problem.force_scale
     lo, hi, mm, T, n = _bounds_rows(problem)
     tau = cp.Variable((T, n))
@@ -154,69 +144,30 @@ def _solve_cvxpy(problem, w, solver, force_norm, mutation_norm, aggregate, gap_t
     if dtau is not None and w > 0:
         V = cp.hstack([V[:1], V[1:] + w * norm(dtau, mutation_norm)])
     obj = cp.max(V) if aggregate == "max" else cp.sum(V)
-    prob = cp.Problem(cp.Minimize(obj), cons)
-    t_build = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    raw_dual, status = _solve_cvxpy_raw(prob, solver)
-    t_solve = time.perf_counter() - t1
-    if status in ("infeasible", "infeasible_inaccurate"):
-        raise InfeasibleError(f"{solver}: the family problem is infeasible (bounds or mutation "
-                              "bound)")
-    if status != "optimal":
-        raise NotOptimalError(solver, f"cvxpy status {status}", status)
-    F = np.asarray(tau.value) * fs
-    source = f"{solver} dual"
-    if raw_dual is None:  # this backend exposes no dual objective: ask Clarabel for the bound
-        raw_dual, _ = _solve_cvxpy_raw(cp.Problem(prob.objective, prob.constraints), "CLARABEL")
-        source = "CLARABEL dual (second backend)"
-        if raw_dual is None:
-            raise NotOptimalError(solver, "no dual bound available (Clarabel failed)")
-    sq = "sq2" in (force_norm, mutation_norm)
-    bound = raw_dual * (fs**2 if sq else fs)
-    return _finish(problem, F, w, solver, force_norm, mutation_norm, aggregate, bound, t_solve,
-                   t_build, gap_tol, {"cvxpy_status": status}, source)
+    return FamilyCvxpy(cp.Problem(cp.Minimize(obj), cons), tau, fs,
+                       "sq2" in (force_norm, mutation_norm))
 
 
-def _solve_cvxpy_raw(prob, solver: str):
-    """Solve a cvxpy problem and return ``(dual objective or None, status)``.
+@dataclass(frozen=True)
+class FamilyQP:
+    r"""The ``sq2``/``sum`` member as :math:`\min \tfrac12 x^\top P x` subject to
+    :math:`G x \le h`, :math:`A x = b`, :math:`lb \le x \le ub` (scaled units, ``x = vec(tau)
+    / scale``); ``None`` for an absent block. ``P = 2(I + w D^T D)``, ``D`` the sample
+    difference, ``A = blkdiag(J_t)``."""
 
-    With Clarabel the problem is compiled by cvxpy and solved through the chain so that the
-    raw solution (with ``obj_val_dual``) is kept; cvxpy's constant offset is carried over.
-    """
-    import cvxpy as cp
-
-    solver = solver.upper()
-    if solver != "CLARABEL":
-        opts = {"OSQP": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000,
-                         "polishing": True}}.get(solver, {})
-        try:
-            prob.solve(solver=solver, **opts)
-        except cp.error.SolverError as err:
-            raise SolverError(solver, f"cvxpy: {err}") from err
-        return None, prob.status
-    data, chain, inverse = prob.get_problem_data(cp.CLARABEL)
-    opts = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "max_iter": 500}
-    try:
-        raw = chain.solver.solve_via_data(data, False, False, opts)
-    except Exception as err:
-        raise SolverError("CLARABEL", f"failed: {err}") from err
-    for inv in inverse:  # cvxpy's Clarabel inverter reads the options it was called with
-        if hasattr(inv, "solver_options") and inv.solver_options is None:
-            inv.solver_options = {}
-    prob.unpack_results(raw, chain, inverse)
-    if prob.status != "optimal":
-        return None, prob.status
-    offset = prob.value - raw.obj_val
-    return float(raw.obj_val_dual + offset), prob.status
+    P: sp.csc_matrix
+    G: sp.csc_matrix | None
+    h: np.ndarray | None
+    A: sp.csc_matrix
+    b: np.ndarray
+    lb: np.ndarray | None
+    ub: np.ndarray | None
+    shape: tuple[int, int]
+    scale: float
 
 
-def _solve_qp(problem, w, solver, gap_tol):
-    r"""The ``sq2``/``sum`` member on directly assembled matrices:
-    :math:`\min \tfrac12 x^\top P x` with :math:`P = 2(I + w D^\top D)`,
-    :math:`\mathrm{blkdiag}(J_t) x = b`, bounds."""
-    import qpsolvers
-
-    t0 = time.perf_counter()
+def build_family_qp(problem, w: float) -> FamilyQP:
+    """Assemble the ``sq2``/``sum`` QP directly (no cvxpy)."""
     fs = problem.force_scale
     lo, hi, mm, T, n = _bounds_rows(problem)
     N = T * n
@@ -234,39 +185,4 @@ def _solve_qp(problem, w, solver, gap_tol):
     beq = problem.b.reshape(-1) / fs
     lb = None if lo is None else lo / fs
     ub = None if hi is None else hi / fs
-    t_build = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    kw = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 400000, "polishing": True} \
-        if solver == "osqp" else {}
-    try:
-        sol = qpsolvers.solve_problem(qpsolvers.Problem(P, np.zeros(N), G, h, A, beq, lb, ub),
-                                      solver=solver, **kw)
-    except Exception as err:
-        raise SolverError(solver, f"qpsolvers: {err}") from err
-    t_solve = time.perf_counter() - t1
-    if not sol.found or sol.x is None:
-        raise NotOptimalError(solver, "no solution found (infeasible or not converged)")
-    x = sol.x
-    # dual bound from the Lagrangian dual: g(y) = min_x 1/2 x'Px + y'(Ax - b) + ...
-    def dual(v, size):
-        return np.zeros(size) if v is None or np.size(v) != size else np.asarray(v)
-
-    y = dual(sol.y, A.shape[0])
-    zb = dual(sol.z_box, N)
-    z = dual(sol.z, 0 if G is None else G.shape[0])
-    grad_lin = A.T @ y + zb + (G.T @ z if G is not None else 0.0)
-    # min_x 1/2 x'Px + grad_lin'x - (...) -> x* solves P x = -grad_lin
-    from scipy.sparse.linalg import spsolve
-
-    xs = spsolve(P.tocsc(), -grad_lin)
-    bnd_terms = -y @ beq
-    if G is not None:
-        bnd_terms -= z @ h
-    if lb is not None or ub is not None:
-        lbv = np.where(np.isfinite(lb), lb, 0.0) if lb is not None else np.zeros(N)
-        ubv = np.where(np.isfinite(ub), ub, 0.0) if ub is not None else np.zeros(N)
-        bnd_terms -= zb.clip(min=0) @ ubv - (-zb).clip(min=0) @ lbv
-    dual = 0.5 * xs @ (P @ xs) + grad_lin @ xs + bnd_terms
-    F = x.reshape(T, n) * fs
-    return _finish(problem, F, w, solver, "sq2", "sq2", "sum", dual * fs**2, t_solve, t_build,
-                   gap_tol, {"qpsolvers": solver})
+    return FamilyQP(P, G, h, A, beq, lb, ub, (T, n), fs)

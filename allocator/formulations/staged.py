@@ -35,9 +35,6 @@ __all__ = [
 ]
 
 _PAD_RHS = 1.0  # right-hand side of an all-zero padding row (always satisfied)
-CAP_PENALTY = 1000.0
-"""Default stage-2 exact-penalty weight ``M`` (of ``S`` in the weighted form, of the cap slack in
-the soft form), per unit of the mean objective."""
 
 
 @dataclass(frozen=True)
@@ -411,7 +408,7 @@ def build_penalty_trajectory(
     w: float,
     stage: int = 1,
     cap: float | None = None,
-    cap_penalty: float | None = CAP_PENALTY,
+    cap_penalty: float | None = 1000.0,
     stage2: str = "weighted",
 ) -> StagedLP:
     r"""Penalty form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.
@@ -521,7 +518,7 @@ def build_constrained_trajectory(
     K: float,
     stage: int = 1,
     cap: float | None = None,
-    cap_penalty: float | None = CAP_PENALTY,
+    cap_penalty: float | None = 1000.0,
     stage2: str = "weighted",
 ) -> StagedLP:
     r"""Mutation-constrained form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.

@@ -1,0 +1,80 @@
+"""Per-sample methods: least norm (closed form) and the step horizon (one LP per sample)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .errors import InfeasibleError, InvalidProblemError
+from .metrics import mutation, peak_force
+from .problem import AllocationProblem
+from .result import Allocation, Certificate, Status
+from .settings import Settings
+from .step import StepAllocator
+from .verification import verify
+
+__all__ = ["least_norm_allocation", "step_allocation"]
+
+
+def least_norm_allocation(problem: AllocationProblem, settings: Settings) -> Allocation:
+    """Moore--Penrose forces ``tau_t = J_t^+ b_t``, the unique minimisers of ``|tau_t|_2``.
+
+    Without bounds this is closed form; certified with gap 0. (With bounds the caller solves
+    the ``sq2``/``sum`` member of the family instead.)
+    """
+    t0 = time.perf_counter()
+    F = problem.least_norm
+    elapsed = time.perf_counter() - t0
+    verify(problem, F, "svd", settings.gap_tol)
+    obj = float(np.sqrt((F**2).sum(axis=1)).max())
+    return Allocation(F, "least_norm", "svd", Status.OPTIMAL, 0.0, "step", obj,
+                      Certificate(obj, obj, 0.0, "closed form J^+ b"), elapsed, 0.0,
+                      {"note": "Moore-Penrose: the unique minimiser of |tau_t|_2"})
+
+
+def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
+                    settings: Settings, method: str) -> Allocation:
+    """Greedy step horizon: at each sample ``min V_t`` given the previous sample's forces.
+
+    ``w = 0`` is the per-sample min-max. Every sample's LP is certified by its multipliers;
+    the result's gap is the worst sample's.
+    """
+    solver = solver or "daqp"
+    T, _, n = problem.J.shape
+    mm = problem.max_mutation
+    if mm is not None and not np.all(mm == mm[0]):
+        raise InvalidProblemError("max_mutation", "the step horizon takes one bound per leg "
+                                  "(constant over time)")
+    t0 = time.perf_counter()
+    alloc = StepAllocator(n, w, max_mutation=None if mm is None else mm[0],
+                          force_scale=problem.force_scale, backend=solver, tol=settings.gap_tol)
+    F = np.empty((T, n))
+    bounds = np.empty(T)
+    gaps = np.empty(T)
+    iters = 0
+    lo, up = problem.lower, problem.upper
+    for t in range(T):
+        try:
+            r = alloc.step(problem.J[t], problem.b[t], None if lo is None else lo[t],
+                           None if up is None else up[t])
+        except InfeasibleError as err:
+            raise _explain_infeasible(problem, t, err) from err
+        F[t] = r.forces
+        bounds[t] = r.bound
+        gaps[t] = r.gap
+        iters += r.iterations
+    elapsed = time.perf_counter() - t0
+    verify(problem, F, solver, settings.gap_tol)
+    V_t = peak_force(F) + w * mutation(F)
+    cert = Certificate(float(V_t.max()), float(bounds.max()), float(gaps.max()),
+                       f"{solver} multipliers, per sample (gap = worst sample)")
+    return Allocation(F, method, solver, Status.OPTIMAL, w, "step", float(V_t.max()), cert,
+                      elapsed, 0.0, {"iterations": iters, "sample_gaps": gaps,
+                                     "sample_bounds": bounds, "fallbacks": alloc.fallbacks})
+
+
+def _explain_infeasible(problem, t, err) -> InfeasibleError:
+    problem.check_bounds()  # raises with the first infeasible sample if the bounds alone fail
+    return InfeasibleError(f"sample {t}: infeasible given the forces chosen at sample {t - 1} "
+                           f"and the mutation bound ({err})", sample=t)
