@@ -233,7 +233,7 @@ class AllocationProblem:
         """
         if not self.has_bounds:
             return
-        from .formulations.feasibility import least_bound_violation
+        from .feasibility import least_bound_violation
 
         viol = least_bound_violation(self)
         tol = 1e-7 * self.force_scale

@@ -44,3 +44,35 @@ def axisymmetric(model):
 
     leg = replace(leg, cylinder=sym(leg.cylinder), piston=sym(leg.piston))
     return replace(model, module=replace(model.module, leg=leg))
+
+
+# ------------------------------------------------------------ a fast test motion and stencils
+HOME = np.array([0.0, 0.0, 0.7776, 0.0, 0.0, 0.0])
+"""The paper's home pose ``(x, y, z, phi_x, phi_y, phi_z)`` [m, rad]."""
+AMP = np.array([0.015, 0.012, 0.010, 0.05, 0.04, 0.05])
+OMEGA = 2 * np.pi * np.array([1.3, 1.7, 1.1, 1.9, 1.5, 1.2])
+PHASE = np.array([0.1, 0.7, 1.3, 2.1, 0.4, 2.9])
+"""A fast (1-2 Hz), non-periodic motion about :data:`HOME`: amplitudes [m, rad], angular
+frequencies [rad/s] and phases [rad] per pose coordinate."""
+
+_C1 = np.array([4 / 5, -1 / 5, 4 / 105, -1 / 280])
+_C2_0 = -205 / 72
+_C2 = np.array([8 / 5, -1 / 5, 8 / 315, -1 / 560])
+
+
+def pose(t):
+    """Pose of the fast motion at time(s) ``t`` [s]: ``(6,)`` or ``(len(t), 6)``."""
+    return HOME + AMP * np.sin(np.multiply.outer(t, OMEGA) + PHASE)
+
+
+def fd1(f, t, h=1e-3):
+    """8th-order central first derivative of ``f`` at ``t``."""
+    return sum(c * (f(t + (k + 1) * h) - f(t - (k + 1) * h)) for k, c in enumerate(_C1)) / h
+
+
+def fd2(f, t, h=1e-3):
+    """8th-order central second derivative of ``f`` at ``t``."""
+    acc = _C2_0 * f(t)
+    for k, c in enumerate(_C2):
+        acc = acc + c * (f(t + (k + 1) * h) + f(t - (k + 1) * h))
+    return acc / h**2

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _random_problems import random_problem
 
 from allocator import AllocationProblem, allocate, null_space_split
+from allocator.synthetic import synthetic_problem
 
 
 def test_null_space_split_is_exact():
-    prob = random_problem(T=6, n=18, seed=0)
+    prob = synthetic_problem(T=6, n=18, seed=0)
     C2, C1, _ = null_space_split(prob.J, prob.b)
     np.testing.assert_allclose(np.einsum("tin,tn->ti", prob.J, C2), prob.b, atol=1e-9)
     np.testing.assert_allclose(np.einsum("tin,tnm->tim", prob.J, C1), 0, atol=1e-12)
@@ -22,7 +22,7 @@ def test_null_space_split_is_exact():
 
 @pytest.mark.parametrize("solver", [None, "osqp", "clarabel"])
 def test_sum_of_squares_w0_is_least_norm(solver):
-    prob = random_problem(T=8, n=12, seed=1)
+    prob = synthetic_problem(T=8, n=12, seed=1)
     ln = allocate(prob, "least_norm")
     fam = allocate(prob, "family", w=0.0, aggregate="sum", force_norm="sq2",
                    mutation_norm="sq2", solver=solver)
@@ -30,14 +30,14 @@ def test_sum_of_squares_w0_is_least_norm(solver):
 
 
 def test_sum_lp_w0_is_minmax():
-    prob = random_problem(T=8, n=12, seed=2)
+    prob = synthetic_problem(T=8, n=12, seed=2)
     mm = allocate(prob, "minmax")
     fam = allocate(prob, "family", w=0.0, aggregate="sum", force_norm="inf")
     np.testing.assert_allclose(fam.H_t, mm.H_t, rtol=1e-7)
 
 
 def test_max_lp_family_equals_penalty_trajectory():
-    prob = random_problem(T=10, n=12, seed=3)
+    prob = synthetic_problem(T=10, n=12, seed=3)
     fam = allocate(prob, "family", w=300.0, aggregate="max", force_norm="inf",
                    mutation_norm="inf")
     pen = allocate(prob, "penalty", w=300.0, horizon="trajectory")
@@ -46,14 +46,14 @@ def test_max_lp_family_equals_penalty_trajectory():
 
 def test_least_norm_is_orthogonal_to_null_space():
     """Optimality condition of min |tau|^2 s.t. J tau = b: tau in range(J^T)."""
-    prob = random_problem(T=5, n=12, seed=4)
+    prob = synthetic_problem(T=5, n=12, seed=4)
     F = allocate(prob, "least_norm").forces
     np.testing.assert_allclose(np.einsum("tnm,tn->tm", prob.null_basis, F), 0, atol=1e-8)
 
 
 def test_minmax_cannot_be_improved_along_null_space():
     """No random null-space direction lowers H_t (local = global for a convex problem)."""
-    prob = random_problem(T=4, n=12, seed=5)
+    prob = synthetic_problem(T=4, n=12, seed=5)
     mm = allocate(prob, "minmax")
     rng = np.random.default_rng(0)
     for t in range(prob.n_samples):
@@ -64,7 +64,7 @@ def test_minmax_cannot_be_improved_along_null_space():
 
 
 def test_minmax_beats_least_norm_and_penalty_reduces_mutation():
-    prob = random_problem(T=30, n=12, seed=6)
+    prob = synthetic_problem(T=30, n=12, seed=6)
     ln = allocate(prob, "least_norm")
     mm = allocate(prob, "minmax")
     assert mm.H <= ln.H * (1 + 1e-9)
@@ -74,11 +74,14 @@ def test_minmax_beats_least_norm_and_penalty_reduces_mutation():
 
 @pytest.mark.parametrize("horizon", ["step", "trajectory"])
 def test_bounds_are_respected_and_active(horizon):
-    prob0 = random_problem(T=6, n=12, seed=7)
+    prob0 = synthetic_problem(T=6, n=12, seed=7)
     free = allocate(prob0, "penalty", w=10.0, horizon=horizon)
     lo = free.forces.min() + 0.1 * abs(free.forces.min())  # cut the most negative force
     prob = AllocationProblem(prob0.J, prob0.b, lower=lo)
     a = allocate(prob, "penalty", w=10.0, horizon=horizon)
     assert a.forces.min() >= lo - 1e-7 * prob.force_scale
     assert a.forces.min() == pytest.approx(lo, abs=1e-6 * prob.force_scale)  # active
-    assert a.V >= free.V * (1 - 1e-9)  # a constraint cannot help
+    if horizon == "trajectory":
+        assert a.V >= free.V * (1 - 1e-9)  # a constraint cannot help the optimum
+    else:  # greedy: it cannot help the first sample's LP (later ones start elsewhere)
+        assert a.V_t()[0] >= free.V_t()[0] * (1 - 1e-9)

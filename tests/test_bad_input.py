@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _random_problems import random_problem
 
 from allocator import (
     AllocationProblem,
@@ -13,6 +12,7 @@ from allocator import (
     StepAllocator,
     allocate,
 )
+from allocator.synthetic import synthetic_problem
 from dynamics import (
     ConfigError,
     PoseError,
@@ -28,7 +28,7 @@ from dynamics import (
 
 
 def test_nan_in_J_names_argument_and_index():
-    prob = random_problem(T=4)
+    prob = synthetic_problem(T=4, n=12)
     J = prob.J.copy()
     J[2, 3, 1] = np.nan
     with pytest.raises(InvalidProblemError, match=r"J: NaN or inf at index \(2, 3, 1\)"):
@@ -42,13 +42,13 @@ def test_wrong_J_shape(shape):
 
 
 def test_wrong_b_shape():
-    prob = random_problem(T=4)
+    prob = synthetic_problem(T=4, n=12)
     with pytest.raises(InvalidProblemError, match=r"b: expected shape \(4, 6\)"):
         AllocationProblem(prob.J, prob.b[:3])
 
 
 def test_negative_w_and_nonpositive_K():
-    prob = random_problem(T=4)
+    prob = synthetic_problem(T=4, n=12)
     with pytest.raises(InvalidProblemError, match="w: must be finite and >= 0"):
         allocate(prob, "penalty", w=-1.0)
     for K in (0.0, -3.0):
@@ -59,7 +59,7 @@ def test_negative_w_and_nonpositive_K():
 
 
 def test_lower_above_upper_names_sample_and_leg():
-    prob = random_problem(T=4)
+    prob = synthetic_problem(T=4, n=12)
     lo = np.zeros((4, 12))
     lo[2, 5] = 10.0
     with pytest.raises(InvalidProblemError, match="sample 2, leg 5"):
@@ -68,7 +68,7 @@ def test_lower_above_upper_names_sample_and_leg():
 
 @pytest.mark.parametrize("horizon", ["step", "trajectory"])
 def test_infeasible_bounds_name_first_sample_and_violation(horizon):
-    prob0 = random_problem(T=6, n=12, seed=1)
+    prob0 = synthetic_problem(T=6, n=12, seed=1)
     mm = allocate(prob0, "minmax")
     cap = np.full((6, 12), np.inf)
     cap[3] = 0.8 * mm.H_t[3]  # sample 3 cannot be served within +-cap
@@ -81,7 +81,7 @@ def test_infeasible_bounds_name_first_sample_and_violation(horizon):
 
 
 def test_infeasible_mutation_bound_is_reported():
-    prob = random_problem(T=6, n=12, seed=2)
+    prob = synthetic_problem(T=6, n=12, seed=2)
     with pytest.raises(InfeasibleError, match="mutation"):
         allocate(prob, "constrained", max_mutation=1e-6)
 

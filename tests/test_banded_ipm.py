@@ -12,6 +12,7 @@ from scipy.optimize import linprog
 
 from allocator.backends import banded_ipm
 from allocator.backends.banded_ipm import solve_staged
+from allocator.errors import NumericalError
 from allocator.formulations.staged import (
     StagedLP,
     build_constrained_trajectory,
@@ -20,28 +21,11 @@ from allocator.formulations.staged import (
 )
 from allocator.metrics import mutation, peak_force, penalty_values
 from allocator.problem import AllocationProblem
+from allocator.result import Status
+from allocator.settings import Settings
+from allocator.synthetic import synthetic_problem as make_problem
 
 REL = 1e-7
-
-
-def make_problem(T: int, n: int, seed: int, limits: bool = False) -> AllocationProblem:
-    """Random smooth ``J_t = J0 + sin(t) J1 + cos(t) J2`` (full row rank) and smooth ``b_t``."""
-    rng = np.random.default_rng(seed)
-    J0, J1, J2 = (s * rng.standard_normal((6, n)) for s in (1.0, 0.3, 0.3))
-    th = np.linspace(0.0, 2.0 * np.pi, T, endpoint=False)
-    J = J0 + np.sin(th)[:, None, None] * J1 + np.cos(th)[:, None, None] * J2
-    J /= np.linalg.norm(J, axis=1, keepdims=True)
-    b = 1e3 * np.stack([np.sin(th + k) for k in range(6)], axis=1)
-    b[:, 2] += 1e4
-    if not limits:
-        return AllocationProblem(J, b)
-    free = AllocationProblem(J, b)
-    peak = np.abs(free.least_norm).max(axis=0)
-    upper = 1.05 * peak
-    lower = -1.05 * peak
-    lower[1] = -np.inf  # one leg with a one-sided bound
-    step = np.abs(np.diff(free.least_norm, axis=0)).max(axis=0)
-    return AllocationProblem(J, b, lower=lower, upper=upper, max_mutation=1.5 * step + 1.0)
 
 
 def clarabel_objective(slp: StagedLP) -> float:
@@ -71,7 +55,7 @@ def rel(a: float, b: float) -> float:
 
 
 def check_solution(problem: AllocationProblem, slp: StagedLP, sol) -> np.ndarray:
-    assert sol.status == "optimal", sol
+    assert sol.status == Status.OPTIMAL, sol
     assert sol.dual_objective <= sol.objective + 1e-9 * abs(sol.objective)
     F = staged_forces(problem, slp, sol.y)
     res = problem.dynamics_residual(F)
@@ -150,7 +134,7 @@ def per_sample_minmax(problem: AllocationProblem, t: int) -> float:
 def test_w_zero_is_worst_per_sample_minmax():
     problem = make_problem(30, 12, seed=3)
     sol = solve_staged(build_penalty_trajectory(problem, 0.0))
-    assert sol.status == "optimal"
+    assert sol.status == Status.OPTIMAL
     ref = max(per_sample_minmax(problem, t) for t in range(problem.n_samples))
     assert rel(sol.objective, ref) <= REL
     # stage 2 with w = 0 decouples: every sample reaches its own min-max
@@ -183,7 +167,7 @@ def test_dense_operator_matches_structured():
     # the dense path (no structure hint) solves to the same optimum
     plain = slp.dense()
     a, b = solve_staged(slp), solve_staged(plain)
-    assert a.status == b.status == "optimal"
+    assert a.status == b.status == Status.OPTIMAL
     assert rel(a.objective, b.objective) <= REL
 
 
@@ -243,10 +227,8 @@ def highs_status(slp: StagedLP) -> int:
     return linprog(lp.c, A_ub=lp.A_ub, b_ub=lp.b_ub, bounds=(None, None), method="highs").status
 
 
-needs_numba = pytest.mark.skipif(banded_ipm.LegKernelOperator is None, reason="numba missing")
 
 
-@needs_numba
 def test_compiled_kernels_match_dense_operator():
     """numba products, normal blocks and block-Cholesky solves against the dense operator."""
     problem = make_problem(25, 12, seed=14, limits=True)
@@ -257,7 +239,8 @@ def test_compiled_kernels_match_dense_operator():
     Fq[1:, :5] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
     cons = build_constrained_trajectory(problem, 30.0, stage=2, cap=1e4)
     for lp in (slp, dataclasses.replace(slp, Fq=Fq), cons):
-        dense, fast = banded_ipm._DenseOperator(lp), banded_ipm._operator(lp, "numba")
+        dense = banded_ipm._DenseOperator(lp)
+        fast = banded_ipm._operator(lp, Settings(kernels="numba"))
         assert fast.kind == "numba"
         y = rng.standard_normal((lp.n_samples, lp.n_vars))
         lam = rng.random(lp.e.shape)
@@ -282,7 +265,6 @@ def test_compiled_kernels_match_dense_operator():
             assert abs(Ms - 0.3) <= 1e-8 * max(scale, 1.0)
 
 
-@needs_numba
 @pytest.mark.parametrize("kind", ["penalty", "constrained"])
 def test_compiled_and_numpy_kernels_reach_the_same_optimum(kind):
     problem = make_problem(40, 12, seed=15, limits=True)
@@ -290,35 +272,18 @@ def test_compiled_and_numpy_kernels_reach_the_same_optimum(kind):
         slp = build_penalty_trajectory(problem, 200.0)
     else:
         slp = build_constrained_trajectory(problem, 400.0)
-    a = solve_staged(slp, kernels="numba")
-    b = solve_staged(slp, kernels="numpy")
-    assert a.status == b.status == "optimal"
+    a = solve_staged(slp, Settings(kernels="numba"))
+    b = solve_staged(slp, Settings(kernels="numpy"))
+    assert a.status == b.status == Status.OPTIMAL
     assert rel(a.objective, b.objective) <= REL
     assert rel(a.objective, highs_objective(slp)) <= REL
 
 
 def test_unknown_kernels_rejected():
-    slp = build_penalty_trajectory(make_problem(5, 8, seed=1), 10.0)
     with pytest.raises(ValueError, match="kernels"):
-        solve_staged(slp, kernels="fortran")
+        Settings(kernels="fortran")
 
 
-def test_parallel_stages_equal_sequential(monkeypatch):
-    """Stage 2 solved in a second thread gives the same certified answer as in sequence."""
-    from allocator import allocate, exact
-
-    problem = make_problem(60, 12, seed=16, limits=True)
-    monkeypatch.setattr(exact, "PARALLEL_STAGES", True)
-    a = allocate(problem, "penalty", w=300.0, horizon="trajectory")
-    monkeypatch.setattr(exact, "PARALLEL_STAGES", False)
-    b = allocate(problem, "penalty", w=300.0, horizon="trajectory")
-    assert a.info["parallel_stages"] and not b.info["parallel_stages"]
-    assert a.certificate.gap <= 1e-7 and b.certificate.gap <= 1e-7
-    assert rel(a.objective, b.objective) <= 1e-9
-    np.testing.assert_allclose(a.forces, b.forces, atol=1e-6 * problem.force_scale)
-
-
-@needs_numba
 def test_compiled_elementwise_helpers_match_numpy_twins():
     """Each fused IPM helper against the numpy formula used when numba is missing."""
     rng = np.random.default_rng(7)
@@ -349,48 +314,23 @@ def test_compiled_elementwise_helpers_match_numpy_twins():
 
 
 def test_kernel_choice_errors(monkeypatch):
-    """Forcing numba where it is missing is an error; without the override, numpy is used."""
+    """Asking for numba where it is missing is an error; "auto" then falls back to numpy."""
     slp = build_penalty_trajectory(make_problem(5, 8, seed=1), 10.0)
-    monkeypatch.setattr(banded_ipm, "LegKernelOperator", None)
-    monkeypatch.setenv("MCPM_IPM_KERNELS", "numba")
+    assert banded_ipm._operator(slp, Settings()).kind == "numba"
+    assert banded_ipm._operator(slp, Settings(kernels="numpy")).kind == "numpy"
+    monkeypatch.setattr(banded_ipm, "LegKernelOperator", None)  # as without numba installed
     with pytest.raises(ImportError, match="numba"):
-        banded_ipm._operator(slp)
-    monkeypatch.delenv("MCPM_IPM_KERNELS")
-    assert banded_ipm._operator(slp).kind == "numpy"
+        banded_ipm._operator(slp, Settings(kernels="numba"))
+    assert banded_ipm._operator(slp, Settings()).kind == "numpy"
 
 
-@needs_numba
 def test_block_factor_rejects_non_finite_normal_matrix():
     slp = build_penalty_trajectory(make_problem(6, 8, seed=2), 10.0)
-    op = banded_ipm._operator(slp, "numba")
+    op = banded_ipm._operator(slp, Settings(kernels="numba"))
     D = np.ones(slp.e.shape)
     D[3, 4] = np.nan
-    with pytest.raises(banded_ipm.KernelNumericalError, match="not finite"):
+    with pytest.raises(NumericalError, match="not finite"):
         op.factor(D)
-
-
-def test_parallel_stage_two_failure_is_retried_in_sequence(monkeypatch, caplog):
-    """If the stage 2 solved beside stage 1 fails, it is solved again after stage 1."""
-    from allocator import allocate, exact
-    from allocator.errors import NotOptimalError
-
-    problem = make_problem(30, 12, seed=17)
-    real = exact._solve_stage
-    calls = []
-
-    def flaky(problem_, kind, param, stage, cap, *args, **kw):
-        calls.append((stage, cap))
-        if stage == 2 and cap is None:  # the parallel attempt (it has no cap yet)
-            raise NotOptimalError("ipm", "injected failure")
-        return real(problem_, kind, param, stage, cap, *args, **kw)
-
-    monkeypatch.setattr(exact, "PARALLEL_STAGES", True)
-    monkeypatch.setattr(exact, "_solve_stage", flaky)
-    with caplog.at_level("INFO", logger="allocator.exact"):
-        a = allocate(problem, "penalty", w=100.0, horizon="trajectory")
-    assert "injected failure" in caplog.text
-    assert [c for c in calls if c[0] == 2][-1][1] is not None  # retried with the cap
-    assert a.certificate.gap <= 1e-7
 
 
 def _block_tridiagonal(T: int, p: int, seed: int):
@@ -404,13 +344,12 @@ def _block_tridiagonal(T: int, p: int, seed: int):
     return Md, Mo, sc
 
 
-@needs_numba
 def test_blas_block_cholesky_matches_compiled_one_and_solves():
     """The LAPACK/BLAS block Cholesky (large blocks) against the compiled loops and against a
     dense solve of the assembled matrix; both report a failed pivot at the same place."""
     from allocator.backends import _ipm_kernels as K
 
-    T, p = 5, K.BLAS_MIN_BLOCK + 2
+    T, p = 5, Settings().blas_min_block + 2
     Md, Mo, sc = _block_tridiagonal(T, p, seed=31)
     out = {}
     for name, chol in (("loops", K._btchol), ("blas", K._btchol_blas)):
@@ -444,18 +383,26 @@ def test_blas_block_cholesky_matches_compiled_one_and_solves():
     assert K._btchol_blas(Md_nan, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p))) == -1
 
 
-@needs_numba
 def test_large_blocks_solve_to_the_linprog_optimum(monkeypatch):
-    """Blocks of ``BLAS_MIN_BLOCK`` or more (here lowered to 48; 54 legs: p = 50) go through the
-    LAPACK/BLAS factor, and the IPM reaches HiGHS's optimum of the same LP."""
+    """Blocks of ``Settings.blas_min_block`` or more variables (here 48; 54 legs: p = 50) go
+    through the LAPACK/BLAS factor, and the IPM reaches HiGHS's optimum of the same LP."""
     from allocator.backends import _ipm_kernels as K
 
-    monkeypatch.setattr(K, "BLAS_MIN_BLOCK", 48)
+    settings = Settings(blas_min_block=48)
     problem = make_problem(6, 54, seed=33)
     slp = build_penalty_trajectory(problem, 60.0)
-    assert slp.n_vars >= K.BLAS_MIN_BLOCK
-    sol = solve_staged(slp)
-    assert sol.status == "optimal"
+    assert slp.n_vars >= settings.blas_min_block
+    used = []
+    blas = K._btchol_blas
+
+    def recording(*args):
+        used.append(1)
+        return blas(*args)
+
+    monkeypatch.setattr(K, "_btchol_blas", recording)
+    sol = solve_staged(slp, settings)
+    assert used  # the factor went through LAPACK/BLAS
+    assert sol.status == Status.OPTIMAL
     lp = slp.to_linear_program()
     ref = linprog(lp.c, A_ub=lp.A_ub, b_ub=lp.b_ub, bounds=(None, None), method="highs")
     assert ref.status == 0
@@ -483,12 +430,13 @@ def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
     B = banded_ipm
     problem = make_problem(30, 12, seed=21, limits=True)
     slp = build_penalty_trajectory(problem, 80.0)
-    op = B._operator(slp)
+    settings = Settings()
+    op = B._operator(slp, settings)
     e, c, cg = slp.e, slp.c, float(slp.c_glob)
     y, s, w, lam = B._initial_point(op, e, c, cg)
-    delta = B.DELTA
+    delta = settings.ipm_delta
     D = lam / (w + delta * lam)
-    fac = op.factor(D, reg=B.FACTOR_REG)
+    fac = op.factor(D, reg=settings.ipm_factor_reg)
     zero_p, zero_y = np.zeros_like(w), np.zeros_like(y)
     rc = w * lam - 0.1 * float(np.mean(w * lam))  # a centring step from a feasible iterate
 
@@ -522,34 +470,6 @@ def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
     assert not calls  # the direction already holds to the floor
 
 
-def test_parallel_stages_run_blas_single_threaded(monkeypatch):
-    """While both stages run in threads, BLAS pools are limited to one thread (two stages on
-    two cores); the limits are restored afterwards."""
-    from threadpoolctl import threadpool_info
-
-    from allocator import allocate, exact
-
-    def blas_threads():
-        return {i["filepath"]: i["num_threads"] for i in threadpool_info()
-                if i["user_api"] == "blas"}
-
-    before = blas_threads()
-    seen = []
-    solve = exact._solve_stage
-
-    def recording(*args, **kwargs):
-        seen.append(blas_threads())
-        return solve(*args, **kwargs)
-
-    monkeypatch.setattr(exact, "_solve_stage", recording)
-    monkeypatch.setattr(exact, "PARALLEL_STAGES", True)
-    problem = make_problem(30, 12, seed=17)
-    a = allocate(problem, "penalty", w=100.0, horizon="trajectory")
-    assert a.info["parallel_stages"] and len(seen) >= 2
-    assert all(set(s.values()) == {1} for s in seen if s)
-    assert blas_threads() == before
-
-
 def test_callback_sees_every_iteration_and_changes_nothing():
     """The progress callback is told of every iterate (0 .. iterations), the last one at the
     reported gap, and the solve is the same with it as without."""
@@ -557,41 +477,8 @@ def test_callback_sees_every_iteration_and_changes_nothing():
     calls = []
     a = solve_staged(slp, callback=lambda *args: calls.append(args))
     b = solve_staged(slp)
-    assert a.status == b.status == "optimal"
+    assert a.status == b.status == Status.OPTIMAL
     assert [c[0] for c in calls] == list(range(a.iterations + 1))
     assert calls[-1][1] == pytest.approx(a.gap, rel=1e-12)
     assert all(np.isfinite(c[1:]).all() for c in calls)
     np.testing.assert_array_equal(a.y, b.y)
-
-
-@pytest.mark.parametrize("parallel", [True, False])
-def test_trajectory_progress_bars_report_both_stages(monkeypatch, capsys, parallel):
-    """``progress=True`` draws one bar per stage on stderr (their iteration counts add up to
-    the stages' iterations) and returns the same forces as ``progress=False``."""
-    from allocator import allocate, exact
-
-    monkeypatch.setattr(exact, "PARALLEL_STAGES", parallel)
-    problem = make_problem(30, 12, seed=19)
-    counts = {}
-    make = exact._StageProgress.callback
-
-    def counting(self, stage):
-        report = make(self, stage)
-
-        def wrapped(*args):
-            counts[stage] = counts.get(stage, 0) + 1
-            report(*args)
-
-        return wrapped
-
-    monkeypatch.setattr(exact._StageProgress, "callback", counting)
-    monkeypatch.setattr(exact._StageProgress, "mininterval", 0.0)  # redraw at every iterate
-    a = allocate(problem, "penalty", w=100.0, horizon="trajectory", progress=True)
-    err = capsys.readouterr().err
-    assert "stage 1 (T = 30)" in err and "stage 2 (T = 30)" in err and "gap" in err
-    quiet = allocate(problem, "penalty", w=100.0, horizon="trajectory", progress=False)
-    assert capsys.readouterr().err == ""
-    # one report per iterate: iterations + 1 per solve
-    assert counts[1] == a.info["stage1"]["iterations"] + 1
-    assert counts[2] == sum(its + 1 for _, its in a.info["stage2"]["tries"])
-    np.testing.assert_array_equal(a.forces, quiet.forces)

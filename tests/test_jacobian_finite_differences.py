@@ -17,18 +17,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _reference import expm_so3, rot
+from _reference import AMP, HOME, OMEGA, PHASE, expm_so3, fd1, fd2, pose, rot
 
 from dynamics import Trajectory, leg_kinematics, paper_model, sinusoidal_trajectory
 
 LAYOUTS = ["1x1", "1x2", "2x2", "2x3"]
-HOME = np.array([0.0, 0.0, 0.7776, 0.0, 0.0, 0.0])
 
 # 8th-order central first-derivative stencil: f'(t) ~ sum_k c_k (f(t+kh) - f(t-kh)) / h
-C1 = np.array([4 / 5, -1 / 5, 4 / 105, -1 / 280])
 # 8th-order central second-derivative stencil: f'' ~ (c0 f(t) + sum_k c_k (f(t+kh)+f(t-kh)))/h^2
-C2_0 = -205 / 72
-C2 = np.array([8 / 5, -1 / 5, 8 / 315, -1 / 560])
 
 
 
@@ -89,36 +85,23 @@ def test_jacobian_columns_are_unit_wrenches(layout):
 
 
 # ---------------------------------------------------------------- along a trajectory
-AMP = np.array([0.015, 0.012, 0.010, 0.05, 0.04, 0.05])
-OMEGA = 2 * np.pi * np.array([1.3, 1.7, 1.1, 1.9, 1.5, 1.2])
-OFFSET = HOME
-PHASE = np.array([0.1, 0.7, 1.3, 2.1, 0.4, 2.9])
 
 
-def pose_at(t):
-    return OFFSET + AMP * np.sin(OMEGA * t + PHASE)
 
 
-def fd1(f, t, h):
-    return sum(c * (f(t + (k + 1) * h) - f(t - (k + 1) * h)) for k, c in enumerate(C1)) / h
 
 
-def fd2(f, t, h):
-    acc = C2_0 * f(t)
-    for k, c in enumerate(C2):
-        acc = acc + c * (f(t + (k + 1) * h) + f(t - (k + 1) * h))
-    return acc / h**2
 
 
 @pytest.mark.parametrize("layout", ["1x1", "2x3"])
 def test_leg_rates_match_finite_differences(layout):
     model = paper_model(layout)
     ts = np.linspace(0.05, 1.0, 7)
-    traj = sinusoidal_trajectory(ts, AMP, OMEGA, OFFSET, PHASE)
+    traj = sinusoidal_trajectory(ts, AMP, OMEGA, HOME, PHASE)
     kin = leg_kinematics(model, traj)
 
     def L_of(t):
-        q = pose_at(t)
+        q = pose(t)
         return lengths(model, q[:3], rot(q[3:]))
 
     for i, t in enumerate(ts):
@@ -133,11 +116,11 @@ def test_leg_rates_match_finite_differences(layout):
 
 def test_angular_velocity_matches_rotation_differences():
     ts = np.linspace(0.05, 1.0, 9)
-    traj = sinusoidal_trajectory(ts, AMP, OMEGA, OFFSET, PHASE)
+    traj = sinusoidal_trajectory(ts, AMP, OMEGA, HOME, PHASE)
     kin = leg_kinematics(paper_model("1x2"), traj)
 
     def R_of(t):
-        return rot(pose_at(t)[3:])
+        return rot(pose(t)[3:])
 
     def omega_of(t):
         Rd = fd1(R_of, t, 1e-3)
@@ -151,7 +134,7 @@ def test_angular_velocity_matches_rotation_differences():
         np.testing.assert_allclose(kin.omega[i], w, rtol=0, atol=1e-10)
         al = fd1(omega_of, t, 1e-3)
         np.testing.assert_allclose(kin.alpha[i], al, rtol=0, atol=1e-7 * np.abs(al).max())
-        np.testing.assert_allclose(kin.p[i], pose_at(t)[:3], atol=1e-15)
+        np.testing.assert_allclose(kin.p[i], pose(t)[:3], atol=1e-15)
 
 
 def test_finite_difference_check_detects_a_wrong_jacobian():

@@ -35,21 +35,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _mujoco_oracle import build, evaluate
+from _reference import AMP, HOME, OMEGA, PHASE, axisymmetric, rot
 
-pytest.importorskip("mujoco")
+from dynamics import inverse_dynamics, paper_model, sinusoidal_trajectory
 
-from _mujoco_oracle import build, evaluate  # noqa: E402
-from _reference import axisymmetric, rot
-
-from dynamics import inverse_dynamics, paper_model, sinusoidal_trajectory  # noqa: E402
-
-HOME = np.array([0.0, 0.0, 0.7776, 0.0, 0.0, 0.0])
-FAST = dict(
-    amplitude=np.array([0.015, 0.012, 0.010, 0.05, 0.04, 0.05]),
-    omega=2 * np.pi * np.array([1.3, 1.7, 1.1, 1.9, 1.5, 1.2]),
-    offset=HOME,
-    phase=np.array([0.1, 0.7, 1.3, 2.1, 0.4, 2.9]),
-)
+FAST = dict(amplitude=AMP, omega=OMEGA, offset=HOME, phase=PHASE)
 PAPER = dict(
     amplitude=np.array([0.010, 0.007, 0.003, 0.10, 0.07, 0.03]),
     omega=np.full(6, 0.1),

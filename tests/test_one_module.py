@@ -18,34 +18,9 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from _reference import rot
+from _reference import AMP, HOME, OMEGA, PHASE, fd1, fd2, pose, rot
 
 from dynamics import RigidBody, inverse_dynamics, paper_model, sinusoidal_trajectory
-
-HOME = np.array([0.0, 0.0, 0.7776, 0.0, 0.0, 0.0])
-AMP = np.array([0.015, 0.012, 0.010, 0.05, 0.04, 0.05])
-OMEGA = 2 * np.pi * np.array([1.3, 1.7, 1.1, 1.9, 1.5, 1.2])
-PHASE = np.array([0.1, 0.7, 1.3, 2.1, 0.4, 2.9])
-C1 = np.array([4 / 5, -1 / 5, 4 / 105, -1 / 280])
-C2_0 = -205 / 72
-C2 = np.array([8 / 5, -1 / 5, 8 / 315, -1 / 560])
-H = 1e-3
-
-
-
-def pose(t):
-    return HOME + AMP * np.sin(OMEGA * t + PHASE)
-
-
-def fd1(f, t, h=H):
-    return sum(c * (f(t + (k + 1) * h) - f(t - (k + 1) * h)) for k, c in enumerate(C1)) / h
-
-
-def fd2(f, t, h=H):
-    acc = C2_0 * f(t)
-    for k, c in enumerate(C2):
-        acc = acc + c * (f(t + (k + 1) * h) + f(t - (k + 1) * h))
-    return acc / h**2
 
 
 def massless_legs(model):

@@ -33,20 +33,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from _reference import axisymmetric
+from _reference import AMP, HOME, OMEGA, PHASE, axisymmetric, fd1, pose
 
 from dynamics import RigidBody, inverse_dynamics, paper_model, sinusoidal_trajectory
-
-HOME = np.array([0.0, 0.0, 0.7776, 0.0, 0.0, 0.0])
-AMP = np.array([0.015, 0.012, 0.010, 0.05, 0.04, 0.05])
-OMEGA = 2 * np.pi * np.array([1.3, 1.7, 1.1, 1.9, 1.5, 1.2])
-PHASE = np.array([0.1, 0.7, 1.3, 2.1, 0.4, 2.9])
-C1 = np.array([4 / 5, -1 / 5, 4 / 105, -1 / 280])
-H = 1e-3
-
-
-def pose(t):
-    return HOME + AMP * np.sin(np.multiply.outer(t, OMEGA) + PHASE)
 
 
 def rot(phi):
@@ -80,8 +69,6 @@ def rot(phi):
     return Rz @ Ry @ Rx
 
 
-def fd1(f, t, h=H):
-    return sum(c * (f(t + (k + 1) * h) - f(t - (k + 1) * h)) for k, c in enumerate(C1)) / h
 
 
 def leg_frame(s):

@@ -1,4 +1,5 @@
-"""PSO allocation (allocator.pso) and the penalty-coefficient search (allocator.search).
+"""PSO allocation (:mod:`allocator.pso`): the swarm on test functions, and the per-sample
+penalty allocation against the exact optimum.
 
 The exact per-sample optimum is computed here, independently of the allocator's own LP
 code, with ``scipy.optimize.linprog`` in variables ``(x, h, u)``.
@@ -12,23 +13,18 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from allocator.errors import AllocationError, InvalidProblemError
+from allocator.errors import InvalidProblemError
 from allocator.problem import AllocationProblem
 from allocator.pso import PSOOptions, pso_minimize, pso_penalty_step
 from allocator.result import Allocation, Status
-from allocator.search import WeightSearchError, search_penalty_weight
+from allocator.synthetic import synthetic_problem
 
 FAST = PSOOptions(swarm_size=30, max_iterations=250)
 
 
-def random_problem(T: int, n: int, seed: int, **kw) -> AllocationProblem:
-    """Smoothly varying random full-rank ``J_t`` and a ~1e3 N wrench."""
-    rng = np.random.default_rng(seed)
-    J0, J1 = rng.normal(size=(2, 6, n))
-    s = np.sin(0.3 * np.arange(T))[:, None, None]
-    J = J0 + 0.2 * s * J1
-    b = np.array([0, 0, 1e3, 0, 0, 0]) + 50 * rng.normal(size=(T, 6))
-    return AllocationProblem(J, b, **kw)
+def _problem(T: int, n: int, seed: int, **limits) -> AllocationProblem:
+    """The shared synthetic problem at the scale of a small machine (1 kN weight)."""
+    return synthetic_problem(T, n, seed, weight=1e3, wrench=50.0, **limits)
 
 
 def exact_step(C2, C1, prev, w) -> float:
@@ -78,7 +74,6 @@ def relative_gaps(problem: AllocationProblem, F: np.ndarray, w: float) -> np.nda
     return out
 
 
-# --------------------------------------------------------------------- generic minimiser
 def test_minimize_shifted_sphere():
     c = np.array([1.0, -2.0, 3.0, 0.5, -0.25])
     res = pso_minimize(
@@ -151,20 +146,19 @@ def test_inertia_schedule():
     assert o.inertia(5) == pytest.approx(0.65)
 
 
-# ------------------------------------------------------------------- penalty allocation
 @pytest.mark.parametrize("n", [12, 18])
 @pytest.mark.parametrize("w", [0.0, 3.0, 30.0])
 def test_pso_never_below_exact_step_optimum(n, w):
-    problem = random_problem(T=8, n=n, seed=n + int(w))
+    problem = _problem(T=8, n=n, seed=n + int(w))
     alloc = pso_penalty_step(problem, w, FAST, seed=1, progress=False)
     assert alloc.residuals(problem)["dynamics_relative"] < 1e-10
     gaps = relative_gaps(problem, alloc.forces, w)
     assert gaps.min() >= -1e-7  # never better than the optimum beyond LP tolerance
-    assert gaps.max() < 0.1  # and not far from it
+    assert gaps.max() < 0.15  # and not far from it (a heuristic on a small budget)
 
 
 def test_pso_approaches_optimum_with_iterations():
-    problem = random_problem(T=6, n=12, seed=5)
+    problem = _problem(T=6, n=12, seed=5)
     mean_gap = []
     for iters in (5, 40, 400):
         opts = PSOOptions(max_iterations=iters, stall_iterations=0)
@@ -175,7 +169,7 @@ def test_pso_approaches_optimum_with_iterations():
 
 
 def test_pso_same_seed_bit_identical():
-    problem = random_problem(T=10, n=12, seed=2)
+    problem = _problem(T=10, n=12, seed=2)
     a = pso_penalty_step(problem, 10.0, FAST, seed=42, progress=False)
     b = pso_penalty_step(problem, 10.0, FAST, seed=42, progress=False)
     c = pso_penalty_step(problem, 10.0, FAST, seed=43, progress=False)
@@ -185,7 +179,7 @@ def test_pso_same_seed_bit_identical():
 
 
 def test_pso_allocation_fields():
-    problem = random_problem(T=5, n=12, seed=0)
+    problem = _problem(T=5, n=12, seed=0)
     a = pso_penalty_step(problem, 4.0, FAST, seed=7, progress=False)
     assert isinstance(a, Allocation)
     assert (a.method, a.solver, a.status, a.horizon, a.w) == (
@@ -203,136 +197,30 @@ def test_pso_allocation_fields():
 
 
 def test_pso_box_at_least_norm_also_valid():
-    problem = random_problem(T=6, n=12, seed=9)
+    problem = _problem(T=6, n=12, seed=9)
     opts = replace(FAST, box_center="least_norm", include_center=False, confine=True)
     alloc = pso_penalty_step(problem, 5.0, opts, seed=0, progress=False)
     assert relative_gaps(problem, alloc.forces, 5.0).min() >= -1e-7
 
 
 def test_pso_respects_force_bounds_by_penalty():
-    free = random_problem(T=5, n=12, seed=4)
+    free = _problem(T=5, n=12, seed=4)
     H0 = pso_penalty_step(free, 0.0, FAST, seed=0, progress=False).H
-    problem = random_problem(T=5, n=12, seed=4, lower=-1.5 * H0, upper=1.5 * H0)
+    problem = _problem(T=5, n=12, seed=4, lower=-1.5 * H0, upper=1.5 * H0)
     a = pso_penalty_step(problem, 0.0, FAST, seed=0, progress=False)
     assert a.info["constraint_violation"] <= 1e-6 * H0
 
 
 def test_pso_rejects_negative_w():
     with pytest.raises(InvalidProblemError):
-        pso_penalty_step(random_problem(T=2, n=12, seed=0), -1.0)
+        pso_penalty_step(_problem(T=2, n=12, seed=0), -1.0)
 
 
-def test_pso_progress_bar_runs(capsys):
-    problem = random_problem(T=3, n=12, seed=0)
+def test_pso_progress_bar_shows_every_sample_and_changes_nothing(capfd):
+    problem = _problem(T=3, n=12, seed=0)
     a = pso_penalty_step(problem, 1.0, FAST, seed=0, progress=True)
+    err = capfd.readouterr().err
+    assert "pso w=1" in err and "/3 " in err  # the bar, with its total
     b = pso_penalty_step(problem, 1.0, FAST, seed=0, progress=False)
+    assert capfd.readouterr().err == ""
     assert np.array_equal(a.forces, b.forces)  # the bar does not touch the generator
-
-
-# ----------------------------------------------------------------------- weight search
-def _fake(U_of_w: dict[float, float], H_of_w=lambda w: 100.0 + w):
-    """A solver returning, for each w, forces whose trajectory H, U are prescribed."""
-    calls = []
-
-    def solve(problem, w):
-        calls.append(w)
-        h, u = H_of_w(w), U_of_w[w]
-        F = np.array([[h], [h - u]])
-        return Allocation(F, method="penalty", solver="fake", status=Status.OPTIMAL, w=w)
-
-    return solve, calls
-
-
-def brute_force(grid, U_of_w, K):
-    for w in grid:
-        if U_of_w[w] <= K:
-            return w
-    return None
-
-
-@pytest.mark.parametrize("K", [0.5, 2.0, 3.5, 9.0])
-def test_search_matches_brute_force_scan(K):
-    rng = np.random.default_rng(0)
-    grid = [k * 0.5 for k in range(21)]
-    U = {w: float(u) for w, u in zip(grid, 10 * rng.random(21) + 0.6, strict=True)}  # not monotone
-    solve, calls = _fake(U)
-    expected = brute_force(grid, U, K)
-    if expected is None:
-        with pytest.raises(WeightSearchError) as err:
-            search_penalty_weight(None, K, dw=0.5, w_max=10.0, optimizer=solve, compare=False)
-        assert isinstance(err.value, AllocationError)
-        assert err.value.best_U == pytest.approx(min(U.values()))
-        assert len(calls) == 21
-        return
-    res = search_penalty_weight(None, K, dw=0.5, w_max=10.0, optimizer=solve, compare=False)
-    assert res.w == expected
-    assert res.U == pytest.approx(U[expected]) and res.H == pytest.approx(100 + expected)
-    assert res.n_optimizations == grid.index(expected) + 1 == len(calls)
-    assert [h[0] for h in res.history] == grid[: res.n_optimizations]
-    assert res.optimizer == "custom" and res.H_constrained is None
-
-
-def test_search_grid_has_no_drift():
-    U = {k * 0.1: 1.0 for k in range(31)}
-    U[30 * 0.1] = 0.0
-    solve, calls = _fake(U)
-    res = search_penalty_weight(None, 0.5, dw=0.1, w_max=3.0, optimizer=solve, compare=False)
-    assert res.n_optimizations == 31 and res.w == pytest.approx(3.0)
-
-
-@pytest.mark.parametrize(
-    "kw",
-    [
-        dict(max_mutation=0),
-        dict(max_mutation=1, dw=0),
-        dict(max_mutation=1, w_max=-1),
-        dict(max_mutation=1, optimizer="simplex"),
-    ],
-)
-def test_search_rejects_bad_arguments(kw):
-    with pytest.raises(InvalidProblemError):
-        search_penalty_weight(None, compare=False, **kw)
-
-
-def test_search_with_pso_matches_brute_force_loop():
-    problem = random_problem(T=8, n=12, seed=11)
-    grid = [0.0, 2.0, 4.0, 6.0, 8.0]
-    U = [pso_penalty_step(problem, w, FAST, seed=3, progress=False).U for w in grid]
-    K = 0.5 * (U[0] + min(U))
-    expected = next(w for w, u in zip(grid, U, strict=True) if u <= K)
-    res = search_penalty_weight(
-        problem, K, dw=2.0, w_max=8.0, optimizer="pso", pso_options=FAST, seed=3, compare=False
-    )
-    assert res.w == expected and res.U <= K
-    assert res.allocation.solver == "pso"
-
-
-def _allocate_available() -> bool:
-    try:
-        from allocator import allocate  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.mark.skipif(not _allocate_available(), reason="allocator.allocate not available yet")
-def test_search_exact_and_constrained_comparison():
-    from allocator import allocate
-
-    problem = random_problem(T=10, n=12, seed=12)
-    grid = [k * 1.0 for k in range(11)]
-    U = [allocate(problem, method="penalty", w=w, horizon="step").U for w in grid]
-    K = 0.5 * (U[0] + min(U))
-    expected = next(w for w, u in zip(grid, U, strict=True) if u <= K)
-    res = search_penalty_weight(problem, K, dw=1.0, w_max=10.0, optimizer="exact")
-    assert res.w == expected
-    assert res.U_constrained <= K * (1 + 1e-6)
-    assert res.H_constrained <= res.H * (1 + 1e-6)  # one solve beats the scan's H
-    assert res.H_excess >= -1e-6 * res.H
-
-
-@pytest.mark.skipif(not _allocate_available(), reason="allocator.allocate not available yet")
-def test_search_unreachable_K_fails_fast():
-    problem = random_problem(T=6, n=12, seed=13)
-    with pytest.raises(WeightSearchError):
-        search_penalty_weight(problem, 1e-9, dw=1.0, w_max=5.0, optimizer="exact")

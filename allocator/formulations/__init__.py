@@ -5,7 +5,6 @@ inspectable program that any backend can solve.
 * :mod:`.staged` -- whole-trajectory LPs in block-banded form (null-space coordinates).
 * :mod:`.direct` -- the same LPs in sparse direct form, for general LP backends.
 * :mod:`.family` -- the cvxpy family (LP, SOCP, QP) behind every method.
-* :mod:`.feasibility` -- least violation of the force bounds, per sample.
 """
 
 from .direct import build_direct_trajectory, direct_forces

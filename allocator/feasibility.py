@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import SolverError
+from .errors import SolverError
 
 __all__ = ["least_bound_violation"]
 

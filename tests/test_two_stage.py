@@ -1,0 +1,297 @@
+"""The two-stage whole-trajectory solve (:mod:`allocator.two_stage`): stage 2 holds stage 1's
+optimum, parallel and sequential stages agree, retries, the stage-2 safeguards, progress bars.
+
+Stage solves are intercepted by wrapping :func:`allocator.stage.solve_stage` (the seam between
+orchestration and backends); no solver setting is reassigned: each test passes a
+:class:`~allocator.settings.Settings`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from allocator import AllocationProblem, Settings, allocate
+from allocator import stage as stage_module
+from allocator.errors import NotOptimalError
+from allocator.metrics import mutation, peak_force
+from allocator.synthetic import synthetic_problem
+
+PARALLEL = Settings(parallel_stages=True)
+SEQUENTIAL = Settings(parallel_stages=False)
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(a), abs(b), 1.0)
+
+
+def _wrap_stage(monkeypatch, after):
+    """Route every stage solve through ``after(args, kwargs, result) -> result``."""
+    real = stage_module.solve_stage
+    calls = []
+
+    def wrapped(*args, **kwargs):
+        calls.append((args, kwargs))
+        return after(args, kwargs, real(*args, **kwargs))
+
+    monkeypatch.setattr(stage_module, "solve_stage", wrapped)
+    return calls
+
+
+def _stage_of(args) -> int:
+    return args[2]
+
+
+def test_paper_2x2_stages_are_certified_and_consistent(paper_problem):
+    """The paper's 2 x 2 case at w = 500: stage 1 certified, stage 2 within its cap, the
+    reported objectives recomputed from the forces."""
+    prob = paper_problem("2x2")
+    a = allocate(prob, "penalty", w=500.0, horizon="trajectory", progress=False)
+    s1, s2 = a.trajectory.stage1, a.trajectory.stage2
+    assert a.certificate.gap <= 1e-7 and s1.bound <= a.V
+    assert a.V <= s1.objective * (1 + 1e-8) * (1 + 1e-12)
+    assert s2.objective == pytest.approx(a.V_t().sum(), rel=1e-12)
+    assert s1.status.value == s2.status.value == "optimal"
+
+
+def test_trajectory_beats_step_and_stage2_keeps_V():
+    prob = synthetic_problem(T=20, n=12, seed=6)
+    w = 100.0
+    step = allocate(prob, "penalty", w=w, horizon="step")
+    traj = allocate(prob, "penalty", w=w, horizon="trajectory")
+    report = traj.trajectory
+    assert traj.V <= step.V * (1 + 1e-9)
+    assert traj.V <= report.stage1.objective * (1 + Settings().stage2_tolerance)
+    V_t = peak_force(traj.forces) + w * mutation(traj.forces)
+    assert report.stage2.objective == pytest.approx(V_t.sum(), rel=1e-12)
+    # stage 2 is a tie-break: it cannot raise the sum above stage 1's forces' sum
+    assert report.stage2.bound <= report.stage2.objective * (1 + 1e-9)
+    assert report.stage1.bound <= traj.V * (1 + 1e-12)
+    assert report.iterations == report.stage1.iterations + report.stage2.iterations
+
+
+def test_parallel_stages_equal_sequential():
+    """Stage 2 solved in a second thread gives the same certified answer as in sequence."""
+    problem = synthetic_problem(60, 12, seed=16, limits=True)
+    a = allocate(problem, "penalty", w=300.0, horizon="trajectory", settings=PARALLEL)
+    b = allocate(problem, "penalty", w=300.0, horizon="trajectory", settings=SEQUENTIAL)
+    assert a.trajectory.parallel_stages and not b.trajectory.parallel_stages
+    assert a.certificate.gap <= 1e-7 and b.certificate.gap <= 1e-7
+    assert _rel(a.objective, b.objective) <= 1e-9
+    np.testing.assert_allclose(a.forces, b.forces, atol=1e-6 * problem.force_scale)
+
+
+def test_parallel_stage_two_failure_is_retried_in_sequence(monkeypatch, caplog):
+    """If the stage 2 solved beside stage 1 fails, it is solved again after stage 1."""
+    problem = synthetic_problem(30, 12, seed=17)
+    real = stage_module.solve_stage
+    calls = []
+
+    def flaky(*args, **kw):
+        calls.append((_stage_of(args), kw.get("cap")))
+        if _stage_of(args) == 2 and kw.get("cap") is None:  # the parallel attempt: no cap yet
+            raise NotOptimalError("ipm", "injected failure")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(stage_module, "solve_stage", flaky)
+    with caplog.at_level("INFO", logger="allocator.two_stage"):
+        a = allocate(problem, "penalty", w=100.0, horizon="trajectory", settings=PARALLEL)
+    assert "injected failure" in caplog.text
+    stage2 = [cap for stage, cap in calls if stage == 2]
+    assert stage2[0] is None and stage2[-1] is not None  # retried with the cap
+    assert a.certificate.gap <= 1e-7
+
+
+def test_parallel_stages_run_blas_single_threaded(monkeypatch):
+    """While both stages run in threads, BLAS pools are limited to one thread (two stages on
+    two cores); the limits are restored afterwards."""
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info()
+                if i["user_api"] == "blas"}
+
+    before = blas_threads()
+    seen = []
+    _wrap_stage(monkeypatch, lambda args, kw, res: seen.append(blas_threads()) or res)
+    problem = synthetic_problem(30, 12, seed=17)
+    a = allocate(problem, "penalty", w=100.0, horizon="trajectory", settings=PARALLEL)
+    assert a.trajectory.parallel_stages and len(seen) >= 2
+    assert all(set(s.values()) == {1} for s in seen if s)
+    assert blas_threads() == before
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_trajectory_progress_bars_report_both_stages(monkeypatch, capfd, parallel):
+    """``progress=True`` draws one bar per stage on stderr, told of every iterate of its
+    stage, and returns the same forces as ``progress=False``."""
+    from allocator.progress import StageProgress
+
+    counts = {}
+    make = StageProgress.callback
+
+    def counting(self, stage):
+        report = make(self, stage)
+
+        def wrapped(*args):
+            counts[stage] = counts.get(stage, 0) + 1
+            report(*args)
+
+        return wrapped
+
+    monkeypatch.setattr(StageProgress, "callback", counting)
+    settings = Settings(parallel_stages=parallel, progress_interval=0.0)  # redraw every iterate
+    problem = synthetic_problem(30, 12, seed=19)
+    a = allocate(problem, "penalty", w=100.0, horizon="trajectory", settings=settings,
+                 progress=True)
+    err = capfd.readouterr().err
+    assert "stage 1 (T = 30)" in err and "stage 2 (T = 30)" in err and "gap" in err
+    # one report per iterate: iterations + 1 per solve
+    assert counts[1] == a.trajectory.stage1.iterations + 1
+    assert counts[2] == sum(its + 1 for _, its in a.trajectory.stage2.tries)
+    counts.clear()
+    quiet = allocate(problem, "penalty", w=100.0, horizon="trajectory", settings=settings,
+                     progress=False)
+    assert capfd.readouterr().err == "" and not counts
+    np.testing.assert_array_equal(a.forces, quiet.forces)
+
+
+def test_stage2_penalty_is_raised_until_V_keeps_the_stage1_optimum():
+    """With a stage-2 weight far below the cap's multiplier, stage 2 trades the peak for the
+    mean; the allocator must notice (V above the stage-1 cap) and re-solve with a larger one."""
+    prob = synthetic_problem(T=20, n=12, seed=6)
+    w = 100.0
+    ref = allocate(prob, "penalty", w=w, horizon="trajectory")
+    M = ref.trajectory.stage2.penalty
+    weak = Settings(stage2_penalty=1e-6, stage2_penalty_retries=(M / 1e-6,))
+    traj = allocate(prob, "penalty", w=w, horizon="trajectory", settings=weak)
+    tries = traj.trajectory.stage2.tries
+    assert [m for m, _ in tries] == [1e-6, pytest.approx(M, rel=1e-12)]
+    V1 = traj.trajectory.stage1.objective
+    assert traj.V <= V1 * (1 + weak.stage2_tolerance)
+    # the accepted stage 2 is the default one: same tie-break
+    assert traj.trajectory.stage2.objective == pytest.approx(ref.trajectory.stage2.objective,
+                                                             rel=1e-7)
+
+
+def _push_worst_peak(prob, F, w, rel):
+    """``F`` with the peak leg of its worst sample pushed out by ``rel`` of that sample's
+    ``V_t``, along the null space (the dynamics still hold)."""
+    V_t = peak_force(F) + w * mutation(F)
+    t = int(np.argmax(V_t))
+    k = int(np.argmax(np.abs(F[t])))
+    C1 = prob.null_basis[t]
+    d = C1 @ C1[k]
+    F = F.copy()
+    F[t] += rel * V_t[t] * np.sign(F[t, k]) * d / d[k]
+    return F
+
+
+def test_stage2_within_its_cap_is_not_resolved_for_a_residual_excess(monkeypatch):
+    """Stage 2 whose LP kept S within the cap but whose forces exceed it slightly (the rows'
+    primal residual, times w) is accepted without raising the penalty; the excess is reported
+    and the certificate is computed from the returned forces."""
+    prob = synthetic_problem(T=20, n=12, seed=6)
+    w = 100.0
+
+    def nudged(args, kw, res):
+        if _stage_of(args) == 2:
+            return dataclasses.replace(res, forces=_push_worst_peak(prob, res.forces, w, 1e-10))
+        return res
+
+    _wrap_stage(monkeypatch, nudged)
+    a = allocate(prob, "penalty", w=w, horizon="trajectory", settings=SEQUENTIAL)
+    s2 = a.trajectory.stage2
+    cap = a.trajectory.stage1.objective * (1 + SEQUENTIAL.stage2_tolerance)
+    assert a.V > cap  # the nudge did break the cap ...
+    assert s2.global_value <= cap  # ... while the LP's S kept it
+    assert len(s2.tries) == 1
+    assert s2.cap_excess == pytest.approx((a.V - cap) / cap)
+    assert a.certificate.gap <= 1e-7
+    assert a.certificate.objective == pytest.approx(a.V, rel=1e-15)
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_stage2_exceeding_the_cap_by_its_residual_is_resolved_to_a_tight_primal_tolerance(
+        monkeypatch, parallel):
+    """Stage 2 whose LP kept S within the cap but whose forces exceed it by more than the gap
+    tolerance (the primal residual of the mutation rows, times w) is solved again to a primal
+    tolerance divided by w (the penalty is not raised), and that answer is returned."""
+    prob = synthetic_problem(T=20, n=12, seed=6)
+    w = 100.0
+    seen = []
+
+    def loose(args, kw, res):
+        if _stage_of(args) != 2:
+            return res
+        seen.append(res.tight_primal)
+        if not res.tight_primal:  # as a loose primal residual would do
+            return dataclasses.replace(res, forces=_push_worst_peak(prob, res.forces, w, 1e-6))
+        return res
+
+    _wrap_stage(monkeypatch, loose)
+    settings = Settings(parallel_stages=parallel)
+    a = allocate(prob, "penalty", w=w, horizon="trajectory", settings=settings)
+    cap = a.trajectory.stage1.objective * (1 + settings.stage2_tolerance)
+    assert seen == [False, True]
+    tries = a.trajectory.stage2.tries
+    assert len(tries) == 2 and tries[0][0] == tries[1][0]  # same penalty, tighter tolerance
+    assert a.trajectory.stage2.tight_primal
+    assert a.V <= cap * (1 + 1e-9) and a.certificate.gap <= 1e-7
+
+
+def test_stage1_is_retried_with_the_next_regularisation_until_certified(monkeypatch):
+    """A stage 1 that misses the gap is solved again with the next dual regularisation of
+    ``Settings.ipm_retry_deltas``; the certified attempt is kept and reported."""
+    prob = synthetic_problem(T=20, n=12, seed=6)
+    real_bound = stage_module.StageResult.lower_bound
+    attempts = []
+
+    def weak_first(self, cap=None):
+        b = real_bound(self, cap)
+        if cap is None and len(attempts) == 1 and b is not None:
+            return b - 1e-3 * abs(b)  # the first attempt's bound misses the gap
+        return b
+
+    def count(args, kw, res):
+        if _stage_of(args) == 1:
+            attempts.append(kw.get("delta"))
+        return res
+
+    _wrap_stage(monkeypatch, count)
+    monkeypatch.setattr(stage_module.StageResult, "lower_bound", weak_first)
+    settings = Settings(parallel_stages=False, ipm_retry_deltas=(None, 1e-8))
+    a = allocate(prob, "penalty", w=100.0, horizon="trajectory", settings=settings)
+    assert attempts == [None, 1e-8]
+    assert a.trajectory.stage1.delta == 1e-8 and a.certificate.gap <= 1e-7
+
+
+def test_uncertified_stage1_raises_not_optimal(monkeypatch):
+    """A stage 1 whose bound never reaches the gap tolerance is an error, not a result."""
+    prob = synthetic_problem(T=20, n=12, seed=6)
+    real_bound = stage_module.StageResult.lower_bound
+
+    def weak(self, cap=None):
+        b = real_bound(self, cap)
+        return b if cap is not None or b is None else b - 1e-3 * abs(b)
+
+    monkeypatch.setattr(stage_module.StageResult, "lower_bound", weak)
+    with pytest.raises(NotOptimalError, match="relative gap"):
+        allocate(prob, "penalty", w=100.0, horizon="trajectory",
+                 settings=Settings(ipm_retry_deltas=(None,)))
+
+
+@pytest.mark.slow
+def test_window_of_a_finely_resampled_trajectory_is_certified(paper_dynamics):
+    """3,001 samples of the paper's 2 x 2 trajectory resampled to 30,000 (a window of
+    ``mcpm bench coupling``): stage 2's forces must hold the stage-1 cap although the primal
+    residual of the mutation rows is multiplied by w = 500."""
+    dyn = paper_dynamics("2x2", 30000)
+    prob = AllocationProblem(dyn.J[6465:9466], dyn.b[6465:9466])
+    a = allocate(prob, "penalty", w=500.0, horizon="trajectory", progress=False)
+    assert a.certificate.gap <= 1e-7
+    assert a.V <= a.trajectory.stage1.objective * (1 + 1e-8) * (1 + 1e-9)
+    r = a.residuals(prob)
+    assert r["dynamics_relative"] <= 1e-12
