@@ -18,6 +18,7 @@ Layers, each importing only those below it (checked by import-linter, ``pyprojec
   :mod:`~allocator.settings`, :mod:`~allocator.metrics`, :mod:`~allocator.errors`.
 """
 
+from .api import METHODS, allocate
 from .errors import (
     AllocationError,
     InfeasibleError,
@@ -26,7 +27,6 @@ from .errors import (
     NumericalError,
     SolverError,
 )
-from .api import METHODS, allocate
 from .metrics import mutation, peak_force, penalty_values, trajectory_metrics
 from .problem import AllocationProblem, null_space_split
 from .result import Allocation, Certificate, StageReport, Status, TrajectoryReport

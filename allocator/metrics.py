@@ -1,4 +1,4 @@
-"""Figures of merit of a force history (SPEC §4).
+"""Figures of merit of a force history (docs/conventions.md).
 
 All functions take forces ``F`` of shape ``(T, n)`` [N], one row per sample.
 """

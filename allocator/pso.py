@@ -3,7 +3,7 @@
 Jiang et al. (2023) minimise the per-sample penalty value of Eq. (26) with PSO over the
 null-space coordinates ``X`` of Eq. (25), ``tau_t = C2_t + C1_t X`` (``C1_t`` an orthonormal
 basis of ``ker J_t``, ``C2_t`` the least-norm forces), one sample after the other
-(horizon ``step``, SPEC §4):
+(horizon ``step``, docs/conventions.md):
 
 .. math::
     V_t(X) = \\max_k |\\tau_{tk}(X)| + w \\max_k |\\tau_{tk}(X) - \\tau_{t-1,k}|,
@@ -13,44 +13,23 @@ This module follows the flow of the paper's Figure 3 -- initialise the swarm, ev
 update personal and global bests, update velocities and positions, stop at the iteration
 limit or on stall -- with every parameter in :class:`PSOOptions`.
 
-Design choices (measured with ``benchmarks/bench_pso.py`` on the paper's 1x2 and 2x2 cases;
-tables in ``benchmarks/results/pso_comparison.md``)
------------------------------------------------------------------------------------------
-*Search box.* Positions start uniformly in a box ``centre ± half_width`` per coordinate.
-The centre is the previous sample's choice projected onto the current null-space basis,
-``X_c = C1_t^T (tau_(t-1) - C2_t)`` (``box_center="previous"``; the first sample uses the
-least-norm point ``X = 0``), and that centre is also planted as one particle
-(``include_center``), so a sample never does worse than "keep the previous forces as far as
-the dynamics allow". The half-width is ``box_scale = 0.1`` times a force radius: the peak
-least-norm force ``max_k |C2_tk|``, capped when ``w > 0`` by the bound
-``(V(X_c) - ||C2||_2/sqrt(n)) / w`` on the optimal mutation (without that cap the swarm,
-spread over hundreds of newtons while the optimum lies within a few newtons of ``X_c``,
-stalled at the planted centre: gaps up to 29 % at ``w = 500``). Positions are not confined
-to the box (``confine=False``). Measured, first 60 samples, mean relative gap to the exact
-step optimum: least-norm centre without the planted particle 2.5e-3 / 1.3e-2 (1x2, w = 0 /
-500) and 2.0e-2 / 7.5e-2 (2x2), against 2.6e-4 / 1.1e-2 and 8.4e-3 / 2.4e-2 for the default;
-box_scale 0.5 or 2 and confinement were no better; a constant inertia 0.7298 with
-c = 1.4962 (Clerc) was within noise of the linear 0.9 -> 0.4 schedule; doubling the swarm and
-iterations (80 x 800) gained little (2x2, w = 500: 1.7e-2) for ~3x the time.
+Design, in short (the measurements behind it: ``python benchmarks/bench_pso.py``, tables
+in ``benchmarks/results/pso/``):
 
-*Quality and time* of the default over the whole trajectory (628 samples; shared 2-core
-machine): 1x2: 11-20 ms per sample, mean / max per-sample gap 2.1e-4 / 1.2e-3 (w = 0),
-1.5e-3 / 8.0e-3 (w = 50), 6.6e-3 / 2.3e-2 (w = 500); trajectory V 1547.7 vs 1547.3 N
-(w = 0), 4376.6 vs 4312.5 N (w = 500, +1.5 %). 2x2: 15-29 ms per sample, gaps 1.0e-2 /
-2.2e-2, 3.8e-3 / 1.4e-2, 1.8e-2 / 4.8e-2; V 801.5 vs 787.0 N (w = 0), 2094.8 vs 2018.4 N
-(w = 500, +3.8 %). The exact step LP (scipy HiGHS, one LP per sample) takes 1.5-4.6 ms per
-sample and is exact.
-
-*Library.* pyswarms 1.3.0 (``GlobalBestPSO``, same box, planted centre, inertia schedule,
-clamp and stall rule) and pymoo 0.6.2 (adaptive ``PSO``, same initial swarm) were measured
-on the same per-sample problems. pyswarms reached the same gaps (1x2: 4.0e-4 / 1.0e-2 at
-w = 0 / 500; 2x2: 9.3e-3 / 2.4e-2) at about twice the time per sample (26-42 ms vs
-14-20 ms) and has no seed argument (it draws from NumPy's global state), no stall test on
-the value and per-call logging overhead. pymoo spent 1.0-1.2 s per sample (framework
-overhead on a 6-18 variable problem solved 628 times: ~10 minutes per trajectory, days for a
-``w`` scan) for no better gaps (6.8e-4 / 1.1e-2 at w = 0), and it confines particles to the
-box. Decision: the in-house minimiser below (vectorised NumPy, seeded by a
-``numpy.random.Generator``, no extra dependency); pyswarms and pymoo stay benchmark-only.
+* *Search box.* Positions start uniformly in a box ``centre ± half_width`` per coordinate.
+  The centre is the previous sample's choice projected onto the current null-space basis,
+  ``X_c = C1_t^T (tau_(t-1) - C2_t)`` (``box_center="previous"``; the first sample uses the
+  least-norm point ``X = 0``), planted as one particle (``include_center``), so a sample never
+  does worse than keeping the previous forces as far as the dynamics allow. The half-width is
+  ``box_scale = 0.1`` times the peak least-norm force, capped when ``w > 0`` by the bound
+  ``(V(X_c) - ||C2||_2/sqrt(n)) / w`` on the optimal mutation. Positions are not confined to
+  the box (``confine=False``).
+* *Swarm.* Linear inertia schedule 0.9 -> 0.4, velocity clamp, stall test on the global
+  best; every parameter is a field of :class:`PSOOptions`.
+* *Library.* pyswarms reaches the same gaps at about twice the time and draws from NumPy's
+  global state (no seed); pymoo's per-call overhead costs about a second per sample. So the
+  minimiser below is written here (vectorised NumPy, seeded by a ``numpy.random.Generator``);
+  both libraries are run side by side in the benchmark.
 
 Nothing here is exact: results carry :attr:`~allocator.result.Status.HEURISTIC`. The exact
 per-sample optimum is a small linear program (``allocator.allocate(..., method="penalty",

@@ -170,7 +170,7 @@ class Allocation:
     info: dict = field(default_factory=dict)
     trajectory: TrajectoryReport | None = None
 
-    # ---- per-sample figures (SPEC §4)
+    # ---- per-sample figures (docs/conventions.md)
     @property
     def H_t(self) -> np.ndarray:
         """Largest leg force per sample, ``(T,)`` [N]."""

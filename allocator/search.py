@@ -10,7 +10,7 @@ bisection) is what Step 4 prescribes and what is done here.
 
 The question the scan answers indirectly -- the smallest peak force whose mutation stays
 within ``K`` -- is a linear program of its own: minimise ``H`` subject to ``U_t <= K`` for
-every sample (SPEC §4, mutation-constrained form, trajectory horizon). One solve gives
+every sample (docs/conventions.md; mutation-constrained form, trajectory horizon). One solve gives
 ``H_constrained <= H(w)`` for every ``w`` that meets ``K``; both are reported.
 """
 

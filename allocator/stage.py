@@ -19,7 +19,6 @@ from .backends import solve_lp
 from .backends.banded_ipm import StagedSolution, solve_staged
 from .errors import InvalidProblemError, NotOptimalError
 from .formulations.direct import build_direct_trajectory, direct_forces
-from .metrics import penalty_values
 from .formulations.staged import (
     StagedLP,
     build_constrained_trajectory,
@@ -27,6 +26,7 @@ from .formulations.staged import (
     staged_forces,
     trajectory_dual_bound,
 )
+from .metrics import penalty_values
 from .problem import AllocationProblem
 from .result import Status
 from .settings import Settings

@@ -1,6 +1,6 @@
-"""Model configuration: TOML in (every parameter overridable), JSON-ready dict out (SPEC §5).
+"""Model configuration: TOML in (every parameter overridable), JSON-ready dict out.
 
-TOML schema (every key optional; defaults are the paper's values, SPEC §1)::
+TOML schema (every key optional; defaults are the paper's values, docs/conventions.md)::
 
     gravity = [0.0, 0.0, -10.0]            # m/s^2
     home_pose = [0, 0, 0.7776, 0, 0, 0]    # m, rad
@@ -162,7 +162,7 @@ def load_config(path: str | Path | None, layout: tuple[int, int] | None = None) 
 
 
 def model_to_dict(model: MCPM) -> dict:
-    """The resolved model as plain JSON-ready data (SPEC §5)."""
+    """The resolved model as plain JSON-ready data (docs/conventions.md)."""
     def body(bd: RigidBody) -> dict:
         return {"name": bd.name, "mass": bd.mass, "com": bd.com.tolist(),
                 "inertia": bd.inertia.tolist()}

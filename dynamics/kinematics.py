@@ -84,7 +84,7 @@ def angular_velocity(phi, dphi, ddphi):
 
 
 def leg_frames(s: np.ndarray) -> np.ndarray:
-    r"""Leg frames ``{A}`` (SPEC §1): ``Z = s``, ``Y`` parallel to :math:`e_z \times s`,
+    r"""Leg frames ``{A}`` (docs/conventions.md): ``Z = s``, ``Y`` parallel to :math:`e_z \times s`,
     ``X = Y \times Z``. Returns rotation matrices ``(..., 3, 3)`` (columns X, Y, Z in ``{O}``).
 
     A vertical leg has no ``Y`` by this rule; ``Y = e_y`` is used then.

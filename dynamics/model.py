@@ -1,6 +1,6 @@
 r"""The MCPM model: rigid bodies, legs, module units and the assembled manipulator.
 
-Frames and conventions (``SPEC.md`` §1, SI units, z up):
+Frames and conventions (``docs/conventions.md``, SI units, z up):
 
 * ``{O}`` base frame; module base frames ``{O_ij}`` parallel to it, at
   ``(x_j, y_i, 0)`` with ``x_j = (j - (N+1)/2) pitch``, ``y_i = (i - (M+1)/2) pitch``.
@@ -32,7 +32,7 @@ __all__ = [
     "parse_layout",
 ]
 
-# ---------------------------------------------------------------- paper data (SPEC §1)
+# ------------------------------------------ paper data (docs/conventions.md, default model)
 _PAPER_A = np.array([
     [-0.1488, -0.1416, 0.1],
     [-0.04818, -0.1997, 0.1],
@@ -206,7 +206,7 @@ class ModuleUnit:
 
 
 def plate_platform(rows: int, cols: int) -> RigidBody:
-    """The integrated platform as a uniform steel plate (SPEC §1 plate rule).
+    """The integrated platform as a uniform steel plate (the plate rule of docs/conventions.md).
 
     Footprint ``(0.839 + 0.51 (N-2)) x (0.380 + 0.51 (M-1))`` m, thickness 0.0417 m,
     density 7730 kg/m³, centred at ``P``.

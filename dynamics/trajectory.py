@@ -4,7 +4,7 @@ A pose is ``q = (x, y, z, phi_x, phi_y, phi_z)`` [m, rad] of ``{P}`` in ``{O}``,
 extrinsic X-Y-Z (``R = Rz Ry Rx``). Derivatives are of these coordinates (not the angular
 velocity; :func:`dynamics.kinematics.angular_velocity` converts).
 
-CSV format (SPEC §2): header ``t,x,y,z,phi_x,phi_y,phi_z`` optionally followed by
+CSV format (docs/conventions.md): header ``t,x,y,z,phi_x,phi_y,phi_z`` optionally followed by
 ``dx,...,dphi_z`` and ``ddx,...,ddphi_z``. Without derivative columns, derivatives come from a
 cubic spline through the samples (not-a-knot ends).
 """
@@ -140,7 +140,10 @@ def from_samples(t, q) -> Trajectory:
 
 
 def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
-    """Read a trajectory CSV (SPEC §2). Errors name the row (1-based data row) and column."""
+    """Read a trajectory CSV (docs/conventions.md).
+
+    Errors name the row (1-based data row) and column.
+    """
     path = Path(path)
     try:
         text = path.read_text()

@@ -1,4 +1,4 @@
-"""``mcpm allocate``: allocate leg forces and write a force file (SPEC §3, §5)."""
+"""``mcpm allocate``: allocate leg forces and write a force file (docs/conventions.md)."""
 
 from __future__ import annotations
 

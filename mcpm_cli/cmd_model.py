@@ -8,7 +8,7 @@ from .common import add_model_arguments, build_model
 
 
 def add_parser(sub):
-    p = sub.add_parser("model", help="print the resolved model (SPEC §5)")
+    p = sub.add_parser("model", help="print the resolved model")
     add_model_arguments(p, trajectory=False)
     p.add_argument("--json", action="store_true", help="JSON output (the default)")
     p.set_defaults(func=run)

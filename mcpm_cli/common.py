@@ -32,7 +32,8 @@ def add_model_arguments(parser: argparse.ArgumentParser, trajectory: bool = True
     """``--modules MxN``, ``--config FILE`` and (optionally) ``--trajectory FILE``."""
     parser.add_argument("--modules", metavar="MxN", help="layout, e.g. 2x2 (default: the "
                         "config file's, else 1x2)")
-    parser.add_argument("--config", metavar="FILE", help="TOML model file (SPEC §1 overrides)")
+    parser.add_argument("--config", metavar="FILE", help="TOML model file "
+                        "(overrides of the paper's model)")
     if trajectory:
         parser.add_argument("--trajectory", metavar="FILE", help="trajectory CSV (default: "
                             "the paper's Eq. (27))")
@@ -58,7 +59,7 @@ def build_problem(args, lower=None, upper=None, max_mutation=None):
 
 
 def exit_code(err: BaseException) -> int:
-    """SPEC §5: 2 bad input, 3 infeasible, 1 anything else."""
+    """docs/conventions.md: 2 bad input, 3 infeasible, 1 anything else."""
     if isinstance(err, InfeasibleError):
         return EXIT_INFEASIBLE
     if isinstance(err, (DynamicsError, InvalidProblemError, UsageError)):

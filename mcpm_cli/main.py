@@ -14,7 +14,7 @@ _SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2 (SPEC §5)
+    def error(self, message):  # one line, exit 2 (docs/conventions.md, command line)
         common.error(message)
         raise SystemExit(common.EXIT_INPUT)
 

@@ -1,4 +1,4 @@
-"""Identities of the family (SPEC §4 / issue 5 item 2) and optimality conditions."""
+"""Identities of the family (docs/methods.md) and optimality conditions."""
 
 from __future__ import annotations
 

@@ -15,9 +15,9 @@ Each Mehrotra predictor-corrector iteration solves the normal equations
 (compiled kernels, or LAPACK/BLAS per block for large blocks; the numpy path assembles LAPACK
 banded storage, bandwidth ``2p - 1``, for ``dpbtrf``). The column of ``s`` (an arrow) is
 eliminated by a Schur complement: one extra right-hand side per factorisation. The factor is
-not regularised beyond rounding (``Settings.ipm_factor_reg``); it preconditions an iterative refinement
-of every late Newton direction against the unreduced system (:func:`_kkt_refine`), which keeps
-the dual residual near 1e-14 however long the trajectory. Cost per iteration is
+not regularised beyond rounding (``Settings.ipm_factor_reg``); it preconditions an iterative
+refinement of every late Newton direction against the unreduced system (:func:`_kkt_refine`),
+which keeps the dual residual near 1e-14 however long the trajectory. Cost per iteration is
 :math:`O(T (r p^2 + p^3))`.
 
 The reported ``dual_objective`` is the dual objective of a multiplier made exactly dual
@@ -71,9 +71,9 @@ class StagedSolution:
         Final relative primal/dual residuals and relative gap.
     lam : (T, r) or None
         Row multipliers (``>= 0``) of the best iterate, projected towards dual feasibility
-        (:math:`A^\top\\lambda + c \approx 0`) and clipped at zero: with a box on the
-        variables, :func:`allocator.formulations.staged.trajectory_dual_bound` turns them into a
-        valid lower bound whatever their residual.
+        (:math:`A^\top\\lambda + c \approx 0`) and clipped at zero; for a leg-structured LP
+        :func:`allocator.formulations.staged.trajectory_dual_bound` turns them into a valid
+        lower bound whatever their residual (weak duality by summation by parts).
     certified : bool
         Whether ``dual_objective`` comes from a multiplier projected to exact dual feasibility
         (to rounding; a valid lower bound). If the projection fails it is the raw LP dual
@@ -726,7 +726,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
     cg = float(slp.c_glob) if slp.has_global else 0.0
     e_norm = 1.0 + float(np.max(np.abs(e)))
     c_norm = 1.0 + max(float(np.max(np.abs(c))), abs(cg))
-    floors = (settings.ipm_refine_floor * e_norm, settings.ipm_refine_floor * c_norm)  # of the refinement's residuals
+    # floors of the refinement's residuals
+    floors = (settings.ipm_refine_floor * e_norm, settings.ipm_refine_floor * c_norm)
     status, it = Status.MAX_ITER, 0
     best: dict | None = None  # the iterate with the smallest max(gap, pres, dres)
     stall = 0

@@ -9,7 +9,7 @@ numbers):
     |\tau_k - \tau_{t-1,k}| \le K_k .
 
 At the first sample (no ``tau_prev``) the mutation rows are dropped and ``u`` is fixed to 0,
-so the LP minimises ``H_1`` alone (SPEC §4).
+so the LP minimises ``H_1`` alone (docs/conventions.md).
 """
 
 from __future__ import annotations

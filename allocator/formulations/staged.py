@@ -1,8 +1,8 @@
 r"""Whole-trajectory allocation LPs in block-banded ("staged") form.
 
 With the null-space split :math:`\tau_t = C_{2,t} + C_{1,t} x_t` (``problem.least_norm``,
-``problem.null_basis``) the dynamics hold exactly and the trajectory LPs of SPEC §4 couple a
-sample only to its predecessor and to one optional global scalar ``s``:
+``problem.null_basis``) the dynamics hold exactly and the trajectory LPs (docs/methods.md)
+couple a sample only to its predecessor and to one optional global scalar ``s``:
 
 .. math::
     \min_{y, s}\; \sum_t c_t^\top y_t + c_{glob}\, s \quad\text{s.t.}\quad
@@ -411,7 +411,7 @@ def build_penalty_trajectory(
     cap_penalty: float | None = 1000.0,
     stage2: str = "weighted",
 ) -> StagedLP:
-    r"""Penalty form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.
+    r"""Penalty form over the whole trajectory (docs/conventions.md), as a :class:`StagedLP`.
 
     Stage 1: :math:`\min S` s.t. :math:`-h_t \le \tau_{tk} \le h_t`,
     :math:`-u_t \le \tau_{tk} - \tau_{t-1,k} \le u_t` (``t >= 1``), :math:`h_t + w u_t \le S`.
@@ -521,7 +521,7 @@ def build_constrained_trajectory(
     cap_penalty: float | None = 1000.0,
     stage2: str = "weighted",
 ) -> StagedLP:
-    r"""Mutation-constrained form over the whole trajectory (SPEC §4), as a :class:`StagedLP`.
+    r"""Mutation-constrained form over the whole trajectory, as a :class:`StagedLP`.
 
     Stage 1: :math:`\min S` s.t. :math:`-h_t \le \tau_{tk} \le h_t`, :math:`h_t \le S`,
     :math:`|\tau_{tk} - \tau_{t-1,k}| \le K` (``t >= 1``; combined with
