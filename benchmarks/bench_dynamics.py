@@ -1,28 +1,27 @@
 """Speed of ``inverse_dynamics`` (kinematics + J + b, with the stroke and conditioning checks).
 
 Layouts 1x2, 2x2 and 6x6 on the paper trajectory (628 samples) and on it resampled to
-100,000 samples (``traj.resample``). Reports wall-clock times and writes
-``benchmarks/results/dynamics_speed.md``. The 100,000-sample runs are also timed in chunks of
-4096 samples (memory traffic of the (T, n, 3, 3) temporaries makes one big call super-linear).
+100,000 samples (``traj.resample``). Reports wall-clock times and writes ``dynamics_speed.md``
+into the output folder (default ``./mcpm-bench/dynamics``). The 100,000-sample runs are also
+timed in chunks of 4096 samples (memory traffic of the (T, n, 3, 3) temporaries makes one big
+call super-linear).
 
-Run: ``/work/venv/bin/python benchmarks/bench_dynamics.py [--full]`` (``--full`` adds 6x6 with
+Run: ``python -m benchmarks.bench_dynamics [--full] [--out DIR]`` (``--full`` adds 6x6 with
 100,000 samples in one call: minutes and several GB).
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from dynamics import (  # noqa: E402
+from benchmarks.common import prepare_out_dir
+from dynamics import (
     DynamicsError,
     Trajectory,
     inverse_dynamics,
@@ -59,7 +58,8 @@ def admissible(model, traj) -> bool:
     return True
 
 
-def main(full: bool = False) -> str:
+def main(full: bool = False, out_dir=None) -> str:
+    """Time every case, write ``dynamics_speed.md`` into ``out_dir`` and return its text."""
     paper = paper_trajectory()
     big = paper.resample(BIG)
     big_parts = list(chunks(big, CHUNK))
@@ -129,12 +129,17 @@ def main(full: bool = False) -> str:
         ]
     lines += [f"Note: {n}" for n in notes] + [""]
     text = "\n".join(lines)
-    out = ROOT / "benchmarks" / "results" / "dynamics_speed.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    out = prepare_out_dir(out_dir, "dynamics")
+    (out / "dynamics_speed.md").write_text(text)
     print(text)
     return text
 
 
 if __name__ == "__main__":
-    main(full="--full" in sys.argv[1:])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--full", action="store_true",
+                    help="add 6x6 with 100,000 samples in one call (minutes, several GB)")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="output folder (default: ./mcpm-bench/dynamics)")
+    args = ap.parse_args()
+    main(full=args.full, out_dir=args.out)

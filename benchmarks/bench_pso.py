@@ -12,12 +12,13 @@ is solved with HiGHS with ``tau_prev`` the optimiser's *own* previous forces, so
 step sequence (each sample optimal given its own exact predecessor) gives the reference
 ``H, U, V`` of the trajectory.
 
-Until ``dynamics.inverse_dynamics`` exists the cases are synthetic stand-ins of the same
-size (``J_t = J0 + sin(0.1 t) J1 + cos(0.1 t) J2``, ``b`` a 1e4 N weight plus a small
-smooth variation); the table says which was used.
+If the paper dynamics cannot be computed, a case falls back to a seeded synthetic problem of
+the same size (:func:`allocator.synthetic.synthetic_problem`); the table's ``data`` column says
+which was used.
 
-Run ``python benchmarks/bench_pso.py [--samples N] [--w 0,500] [--cases 1x2,2x2]``; writes
-``benchmarks/results/pso_comparison.md`` and prints it.
+Run ``python -m benchmarks.bench_pso [--samples N] [--w 0,500] [--cases 1x2,2x2] [--out DIR]``;
+writes ``pso_comparison.md`` into the output folder (default ``./mcpm-bench/pso``) and prints
+it. The pyswarms and pymoo rows need those packages (``--methods own`` runs without them).
 """
 
 from __future__ import annotations
@@ -27,32 +28,21 @@ import logging
 import sys
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linprog
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from allocator.metrics import mutation, peak_force
+from allocator.problem import AllocationProblem
+from allocator.pso import PSOOptions, _sample_box, pso_penalty_step, step_objective
+from allocator.synthetic import synthetic_problem
+from benchmarks.common import prepare_out_dir
 
-from allocator.metrics import mutation, peak_force  # noqa: E402
-from allocator.problem import AllocationProblem  # noqa: E402
-from allocator.pso import PSOOptions, _sample_box, pso_penalty_step, step_objective  # noqa: E402
-
-RESULTS = ROOT / "benchmarks" / "results" / "pso_comparison.md"
+OUT_FILE = "pso_comparison.md"
+PAPER_SAMPLES = 628
 
 
 # ------------------------------------------------------------------------------- cases
-def synthetic_problem(n: int, T: int = 628, seed: int = 1) -> AllocationProblem:
-    """Smoothly varying random full-rank ``J_t`` and a ~1e4 N weight wrench."""
-    rng = np.random.default_rng(seed)
-    J0, J1, J2 = rng.normal(size=(3, 6, n))
-    t = 0.1 * np.arange(1, T + 1)
-    J = J0 + 0.05 * (np.sin(0.1 * t)[:, None, None] * J1 + np.cos(0.1 * t)[:, None, None] * J2)
-    b = np.array([0, 0, 1e4, 0, 0, 0.0]) + np.outer(np.sin(0.1 * t), [200, 150, 50, 300, 200, 100])
-    return AllocationProblem(J, b)
-
-
 def load_case(layout: str) -> tuple[AllocationProblem, str]:
     """The paper case ``layout`` if the dynamics is available, else a synthetic stand-in."""
     try:
@@ -60,10 +50,10 @@ def load_case(layout: str) -> tuple[AllocationProblem, str]:
 
         inv = inverse_dynamics(paper_model(layout), paper_trajectory())
         return AllocationProblem(inv.J, inv.b), "paper dynamics"
-    except Exception as err:  # noqa: BLE001 - any failure means "not available yet"
+    except Exception as err:  # noqa: BLE001 - any failure: synthetic data
         rows, cols = (int(s) for s in layout.split("x"))
         logging.warning("dynamics unavailable (%s): synthetic %s case", err, layout)
-        return synthetic_problem(6 * rows * cols), "synthetic"
+        return synthetic_problem(PAPER_SAMPLES, 6 * rows * cols), "synthetic"
 
 
 # ------------------------------------------------------------------------- exact LP
@@ -313,7 +303,8 @@ def main(argv=None) -> int:
         help="samples per run (from the start of the trajectory; 628 = all)",
     )
     ap.add_argument("--methods", default="all", help="comma list of method-name prefixes")
-    ap.add_argument("--out", type=Path, default=RESULTS, help="Markdown file to write")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help=f"output folder for {OUT_FILE} (default: ./mcpm-bench/pso)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     logging.getLogger("allocator").setLevel(logging.WARNING)
@@ -333,11 +324,10 @@ def main(argv=None) -> int:
         "# PSO for the step-horizon penalty allocation\n\n"
         "Gap: (V_t(PSO) - V_t*) / V_t* per sample, V_t* the exact LP optimum given the "
         "optimiser's own previous forces. H, U, V over the samples run. Seed 0.\n"
-        f"Command: `python benchmarks/bench_pso.py {' '.join(argv or sys.argv[1:])}`"
+        f"Command: `python -m benchmarks.bench_pso {' '.join(argv or sys.argv[1:])}`"
     )
     text = to_markdown(rows, header)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    (prepare_out_dir(args.out, "pso") / OUT_FILE).write_text(text)
     print(text)
     return 0
 

@@ -2,21 +2,21 @@
 
 Usage::
 
-    python benchmarks/bench_trajectory_lp.py [--w 500] [--quick] [--threads 1]
+    python -m benchmarks.bench_trajectory_lp [--w 500] [--quick] [--threads 1]
         [--sweep-T 628,2000,10000,100000] [--sweep-n 24,54,120,216] [--clarabel-max-T 2000]
 
 Prints, for both stages of the penalty form: solve times, iterations, objectives [N] and
-relative gaps. Uses the paper's 2x2 model if ``dynamics.inverse_dynamics`` is importable, else
-synthetic data shaped like it (forces ~1e3 N, weight ~1e4 N). ``--threads`` sets the BLAS
-thread count before numpy loads (the IPM's BLAS calls are small; one thread is fastest on a
-busy 2-core machine).
+relative gaps; writes no files. The first case is the paper's 2x2 model (synthetic data
+shaped like it if the dynamics cannot be computed); the sweeps use seeded synthetic problems
+(:func:`allocator.synthetic.synthetic_problem`: forces ~1e3 N, weight ~1e4 N). ``--threads``
+sets the BLAS thread count before numpy loads (the IPM's BLAS calls are small; one thread is
+fastest on a busy 2-core machine).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 
@@ -38,7 +38,6 @@ ARGS = _parse() if __name__ == "__main__" else None
 if ARGS is not None:
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, str(ARGS.threads))
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import clarabel  # noqa: E402
 import numpy as np  # noqa: E402
@@ -48,18 +47,7 @@ from allocator.backends.banded_ipm import solve_staged  # noqa: E402
 from allocator.formulations.staged import build_penalty_trajectory, staged_forces  # noqa: E402
 from allocator.metrics import penalty_values  # noqa: E402
 from allocator.problem import AllocationProblem  # noqa: E402
-
-
-def synthetic(T: int, n: int, seed: int = 0) -> AllocationProblem:
-    """``J_t = J0 + sin J1 + cos J2`` (unit columns), ``b_t`` = weight + smooth wrench."""
-    rng = np.random.default_rng(seed)
-    J0, J1, J2 = (s * rng.standard_normal((6, n)) for s in (1.0, 0.3, 0.3))
-    th = np.linspace(0.0, 2.0 * np.pi, T, endpoint=False)
-    J = J0 + np.sin(th)[:, None, None] * J1 + np.cos(th)[:, None, None] * J2
-    J /= np.linalg.norm(J, axis=1, keepdims=True)
-    b = 1e3 * np.stack([np.sin(th + k) for k in range(6)], axis=1)
-    b[:, 2] += 1e4
-    return AllocationProblem(J, b)
+from allocator.synthetic import synthetic_problem  # noqa: E402
 
 
 def paper_problem() -> tuple[AllocationProblem, str]:
@@ -69,7 +57,8 @@ def paper_problem() -> tuple[AllocationProblem, str]:
         inv = inverse_dynamics(paper_model("2x2"), paper_trajectory())
         return AllocationProblem(inv.J, inv.b), "paper 2x2 (inverse_dynamics)"
     except Exception as err:  # noqa: BLE001 - any failure means: fall back to synthetic data
-        return synthetic(628, 24), f"synthetic T=628 n=24 (paper data unavailable: {err!r:.60})"
+        label = f"synthetic T=628 n=24 (paper data unavailable: {err!r:.60})"
+        return synthetic_problem(628, 24), label
 
 
 def clarabel_solve(slp, tol: float = 1e-8):
@@ -102,7 +91,7 @@ def ipm_solve(slp, tol: float):
         "it": sol.iterations,
         "obj": sol.objective,
         "gap": sol.relative_gap,
-        "status": sol.status + ("" if sol.certified else "*"),
+        "status": sol.status.value + ("" if sol.certified else "*"),
         "y": sol.y,
     }
 
@@ -155,11 +144,13 @@ def main() -> None:
         Ts, ns = [t for t in Ts if t <= 2000], [n for n in ns if n <= 54]
     print("\n== growth in T (synthetic, n = 24)")
     for T in Ts:
-        res = two_stages(synthetic(T, 24), args.w, args.tol, T <= args.clarabel_max_T)
+        problem = synthetic_problem(T, 24)
+        res = two_stages(problem, args.w, args.tol, T <= args.clarabel_max_T)
         report(f"-- T = {T}", res)
     print(f"\n== growth in n (synthetic, T = {args.n_T})")
     for n in ns:
-        res = two_stages(synthetic(args.n_T, n), args.w, args.tol, n <= args.clarabel_max_n)
+        problem = synthetic_problem(args.n_T, n)
+        res = two_stages(problem, args.w, args.tol, n <= args.clarabel_max_n)
         report(f"-- n = {n}", res)
 
 

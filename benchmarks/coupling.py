@@ -14,19 +14,27 @@ solved over the whole trajectory. Measured, for each ``T``:
 * **iterations of stage 1** (``min V``) with the block-banded IPM of this library and with
   Clarabel (homogeneous self-dual embedding, on the sparse direct LP), side by side.
 
-Writes ``coupling.md`` and ``coupling.json`` to the output folder.
+Writes ``coupling.md`` and ``coupling.json`` to the output folder (default
+``./mcpm-bench/coupling``).
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
 
-from .paper import RESULTS_DIR, _json_default, _machine_md, load_problem, machine_info
+from .common import (
+    Progress,
+    Reporter,
+    json_default,
+    load_problem,
+    machine_info,
+    machine_markdown,
+    prepare_out_dir,
+)
 
 __all__ = ["LENGTHS", "WINDOW_FRACTIONS", "run_coupling_benchmark", "coupling_case"]
 
@@ -77,7 +85,7 @@ def coupling_case(T: int, layout: str = "2x2", w: float = W,
            "pinned": int(pinned.sum()), "pinned_fraction": float(pinned.mean()),
            "pinned_span": (float((idx[-1] - idx[0] + 1) / T) if idx.size else 0.0),
            "longest_run": _longest_run(pinned), "worst_sample": worst,
-           "ipm_iterations": a.info["stage1"]["iterations"], "windows": windows}
+           "ipm_iterations": a.trajectory.stage1.iterations, "windows": windows}
     if clarabel:
         lp = build_direct_trajectory(prob, "penalty", w, stage=1)
         t0 = time.perf_counter()
@@ -90,7 +98,7 @@ def coupling_case(T: int, layout: str = "2x2", w: float = W,
 def _md(summary: dict) -> str:
     rows = summary["cases"]
     out = ["# Coupling of the whole-trajectory optimum", "",
-           *_machine_md(summary["machine"]),
+           *machine_markdown(summary["machine"]),
            "2 x 2, penalty form w = 500, horizon `trajectory` (`mcpm bench coupling`). Pinned: "
            f"`V_t >= V (1 - {PINNED_TOL:g})` in the certified optimum (after the tie-break). "
            "Iterations: stage 1 (`min V`).", "",
@@ -113,22 +121,36 @@ def _md(summary: dict) -> str:
     return "\n".join(out)
 
 
-def run_coupling_benchmark(out_dir=RESULTS_DIR, lengths: Sequence[int] = LENGTHS,
-                           progress: Callable[[str], None] | None = None,
-                           clarabel: bool = True) -> dict:
-    """Measure every length of ``lengths``; write ``coupling.md`` and ``coupling.json``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def run_coupling_benchmark(out_dir=None, lengths: Sequence[int] = LENGTHS,
+                           progress: Progress = None, clarabel: bool = True) -> dict:
+    """Measure every length of ``lengths``; write ``coupling.md`` and ``coupling.json``.
+
+    Parameters
+    ----------
+    out_dir : path, optional
+        Output folder (default ``./mcpm-bench/coupling``), created if missing.
+    lengths : sequence of int
+        Trajectory lengths (the 2 x 2 paper trajectory resampled).
+    progress : bool or callable, optional
+        ``True``: one line per length on stderr; a callable receives each message.
+    clarabel : bool
+        Also count Clarabel's stage-1 iterations on the sparse direct LP.
+
+    Returns
+    -------
+    dict
+        ``machine``, ``cases`` (one :func:`coupling_case` row per length) and ``wall_time_s``.
+    """
+    rep = Reporter(progress)
+    out = prepare_out_dir(out_dir, "coupling")
     t0 = time.perf_counter()
     cases = []
     for T in lengths:
-        if progress is not None:
-            progress(f"coupling T = {T:,}")
+        rep(f"coupling T = {T:,}")
         cases.append(coupling_case(T, clarabel=clarabel))
     summary = {"machine": machine_info(), "cases": cases,
                "wall_time_s": time.perf_counter() - t0}
     (out / "coupling.md").write_text(_md(summary))
-    (out / "coupling.json").write_text(json.dumps(summary, indent=1, default=_json_default))
-    if progress is not None:
-        progress(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
+    (out / "coupling.json").write_text(json.dumps(summary, indent=1, default=json_default))
+    rep(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
     return summary

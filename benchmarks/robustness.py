@@ -7,24 +7,34 @@ as a user would pass a part of a longer recording), and tabulates for each case 
 was certified, its gap, the stage-1 iterations, the stage-2 solves (penalty, iterations) and
 the wall time. A case that raises is reported with its error, never skipped.
 
-It guards two defects fixed in the fifth session: a 3,001-sample window whose stage-2 forces
-exceeded the stage-1 cap by their primal residual (found by ``mcpm bench coupling``), and an
-iteration limit too tight for ``w = 100`` at ``T = 6,000`` (found by this sweep).
+The cases cover what is hardest for the banded IPM: small ``w`` on long horizons (the
+iteration count grows as fronts of active rows travel along the trajectory; 2 x 2 at
+``T = 6,000`` with ``w = 100`` needs well over a hundred stage-1 iterations), and windows cut
+out of a longer trajectory, whose stage-2 forces must stay under the stage-1 cap to the gap
+tolerance.
 
-Writes ``robustness.md`` and ``robustness.json`` to the output folder.
+Writes ``robustness.md`` and ``robustness.json`` to the output folder (default
+``./mcpm-bench/robustness``).
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from .paper import RESULTS_DIR, _json_default, _machine_md, load_problem, machine_info
+from .common import (
+    Progress,
+    Reporter,
+    json_default,
+    load_problem,
+    machine_info,
+    machine_markdown,
+    prepare_out_dir,
+)
 
 __all__ = ["Case", "DEFAULT_CASES", "default_cases", "run_case", "run_robustness_benchmark"]
 
@@ -89,8 +99,8 @@ def run_case(case: Case, problem=None) -> dict:
         row.update(status=f"{type(err).__name__}: {err}", time_s=time.perf_counter() - t0)
         return row
     row.update(status="certified", time_s=time.perf_counter() - t0, gap=a.certificate.gap,
-               objective=float(a.objective), stage1_iterations=a.info["stage1"]["iterations"],
-               stage2_tries=[(float(M), int(k)) for M, k in a.info["stage2"]["tries"]])
+               objective=float(a.objective), stage1_iterations=a.trajectory.stage1.iterations,
+               stage2_tries=[(float(M), int(k)) for M, k in a.trajectory.stage2.tries])
     return row
 
 
@@ -98,7 +108,7 @@ def _md(summary: dict) -> str:
     rows = summary["cases"]
     ok = sum(r["status"] == "certified" for r in rows)
     out = ["# Robustness sweep of the whole-trajectory allocation", "",
-           *_machine_md(summary["machine"]),
+           *machine_markdown(summary["machine"]),
            f"`mcpm bench robustness`: {ok} of {len(rows)} cases certified (gap <= 1e-7). "
            "Stage 2: (penalty M, iterations) of every solve.", "",
            "| case | samples | status | gap | objective [N] | stage-1 iterations | stage 2 | "
@@ -116,18 +126,32 @@ def _md(summary: dict) -> str:
     return "\n".join(out)
 
 
-def run_robustness_benchmark(out_dir=RESULTS_DIR, cases: Sequence[Case] = DEFAULT_CASES,
-                             progress: Callable[[str], None] | None = None) -> dict:
+def run_robustness_benchmark(out_dir=None, cases: Sequence[Case] = DEFAULT_CASES,
+                             progress: Progress = None) -> dict:
     """Run every case (problems built once per layout and length); write ``robustness.md``
-    and ``robustness.json``. Returns the summary (``cases``: one row per case)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    and ``robustness.json``.
+
+    Parameters
+    ----------
+    out_dir : path, optional
+        Output folder (default ``./mcpm-bench/robustness``), created if missing.
+    cases : sequence of Case
+        Default: :data:`DEFAULT_CASES`.
+    progress : bool or callable, optional
+        ``True``: one line per case on stderr; a callable receives each message.
+
+    Returns
+    -------
+    dict
+        ``machine``, ``cases`` (one :func:`run_case` row per case) and ``wall_time_s``.
+    """
+    rep = Reporter(progress)
+    out = prepare_out_dir(out_dir, "robustness")
     t0 = time.perf_counter()
     problems: dict = {}
     rows = []
     for i, case in enumerate(cases):
-        if progress is not None:
-            progress(f"robustness {i + 1}/{len(cases)}: {case.label}")
+        rep(f"robustness {i + 1}/{len(cases)}: {case.label}")
         key = (case.layout, case.T)
         if key not in problems:
             problems[key] = load_problem(case.layout, case.T)
@@ -135,9 +159,7 @@ def run_robustness_benchmark(out_dir=RESULTS_DIR, cases: Sequence[Case] = DEFAUL
     summary = {"machine": machine_info(), "cases": rows,
                "wall_time_s": time.perf_counter() - t0}
     (out / "robustness.md").write_text(_md(summary))
-    (out / "robustness.json").write_text(json.dumps(summary, indent=1, default=_json_default))
-    if progress is not None:
-        ok = sum(r["status"] == "certified" for r in rows)
-        progress(f"done in {summary['wall_time_s']:.1f} s: {ok}/{len(rows)} certified; "
-                 f"results in {out}")
+    (out / "robustness.json").write_text(json.dumps(summary, indent=1, default=json_default))
+    ok = sum(r["status"] == "certified" for r in rows)
+    rep(f"done in {summary['wall_time_s']:.1f} s: {ok}/{len(rows)} certified; results in {out}")
     return summary

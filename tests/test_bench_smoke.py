@@ -1,24 +1,21 @@
-"""Smoke test of ``mcpm bench paper --quick``: files exist, tables match re-run allocations."""
+"""Smoke tests of the benchmark suites (``mcpm bench paper --quick``, growth, coupling,
+robustness): the files are written where asked, and their tables match re-run allocations."""
 
 from __future__ import annotations
 
 import csv
 import json
-import sys
-from pathlib import Path
+import re
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from benchmarks import paper
+from benchmarks.common import OUT_ROOT, default_out_dir, run_in_subprocess
 
-from benchmarks import paper  # noqa: E402
-
-FILES = ("fig_Ht_1x2.png", "fig_Ut_1x2.png", "fig_bars_1x2.png", "fig_pareto_1x2.png",
-         "results.md", "results.csv", "performance.md", "growth.md", "summary.json",
-         "findings.md")
+FIGURES = ("fig_Ht_1x2.png", "fig_Ut_1x2.png", "fig_bars_1x2.png", "fig_pareto_1x2.png")
+HISTORY = re.compile(r"session|previously|run before|earlier run|rerun|re-run", re.IGNORECASE)
+"""Development-history wording that no generated table may contain."""
 
 
 @pytest.fixture(scope="module")
@@ -36,10 +33,16 @@ def _rows(out):
 
 
 def test_files_exist(quick_run):
-    for name in FILES:
+    for name in (*FIGURES, *paper.OUTPUT_FILES):
         path = quick_run / name
         assert path.is_file() and path.stat().st_size > 0, name
-    assert (quick_run / "fig_Ht_1x2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for name in FIGURES:
+        assert (quick_run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert sorted(p.name for p in quick_run.iterdir()) == sorted((*FIGURES,
+                                                                   *paper.OUTPUT_FILES))
+    for name in paper.OUTPUT_FILES:
+        if name.endswith(".md"):
+            assert not HISTORY.search((quick_run / name).read_text()), name
 
 
 def test_tables_match_recomputation(quick_run):
@@ -55,19 +58,27 @@ def test_tables_match_recomputation(quick_run):
         ("pso_step", 500.0): allocate(prob, "penalty", w=500, horizon="step", optimizer="pso",
                                       seed=0, pso_options=PSOOptions(**paper.QUICK_PSO_OPTIONS),
                                       progress=False),
+        ("exact_traj", 500.0): allocate(prob, "penalty", w=500, horizon="trajectory",
+                                        progress=False),
     }
     for key, a in checks.items():
         r = rows[key]
         H = float(np.abs(a.forces).max())
         U = float(np.abs(np.diff(a.forces, axis=0)).max())
+        V = float((a.H_t + key[1] * a.U_t).max())
+        if key[0] == "exact_traj":  # a certified optimum: V to the gap, not bit for bit
+            assert float(r["V"]) == pytest.approx(V, rel=1e-7), key
+            assert r["status"] == "optimal" and float(r["gap"]) <= 1e-7
+            continue
         assert float(r["H"]) == pytest.approx(H, rel=1e-9), key
         assert float(r["U"]) == pytest.approx(U, rel=1e-9), key
-        assert float(r["V"]) == pytest.approx(float((a.H_t + key[1] * a.U_t).max()), rel=1e-9)
+        assert float(r["V"]) == pytest.approx(V, rel=1e-9), key
 
 
-def test_summary_consistent(quick_run):
+def test_summary_consistent(quick_run, tmp_path):
     s = json.loads((quick_run / "summary.json").read_text())
     lay = s["layouts"]["1x2"]
+    assert "curves" not in lay and "t" not in lay
     by = {(r["method"], r["w"]): r for r in lay["rows"]}
     for g in lay["pso_gaps"]:
         assert g["min_rel_gap"] > -1e-6  # PSO never beats the exact per-sample optimum
@@ -76,11 +87,40 @@ def test_summary_consistent(quick_run):
     # the whole-trajectory optimum is never worse than the step sequence, nor min-max's H
     for w in (0.0, 500.0):
         assert by[("exact_traj", w)]["V"] <= by[("exact_step", w)]["V"] * (1 + 1e-6)
+    assert lay["front"]
     for r in lay["front"]:  # H*(K) >= min-max H, and U <= K
         assert r["H"] >= by[("minmax", 0.0)]["H"] * (1 - 1e-6)
         assert r["U"] <= r["K"] * (1 + 1e-6)
     text = (quick_run / "findings.md").read_text()
     assert f"{by[('least_norm', 0.0)]['H']:.2f}" in text
+    assert paper.write_findings(s, tmp_path / "findings.md") == text
+
+
+def test_performance_consistent(quick_run):
+    """The solver comparisons: every IPM variant of the target case reaches the same certified
+    optimum, the LP rows agree with linprog, and the tables quote the summary."""
+    p = json.loads((quick_run / "summary.json").read_text())["performance"]
+    tt = p["trajectory_target"]
+    ipm = [r for r in tt["rows"] if r["variant"].startswith("ipm")]
+    assert len(ipm) == 3 and ipm[0]["over_default"] == 1.0
+    for r in ipm:
+        assert r["runs"] == 2 and r["min_s"] <= r["median_s"] <= r["max_s"]
+        s1, s2 = (int(k) for k in r["iterations"].split("+"))
+        assert s1 > 0 and s2 > 0
+        assert r["gap"] <= 1e-7
+        assert r["V"] == pytest.approx(ipm[0]["V"], rel=1e-7)
+    clar = tt["rows"][-1]
+    # the same LP: Clarabel's primal objective at tol 1e-8 is accurate to about 1e-5 only
+    assert clar["V"] == pytest.approx(ipm[0]["V"], rel=1e-4)
+    for r in p["lp"]:
+        assert r["ipm_status"] == "optimal"
+        if r["linprog_s"] is not None:
+            assert r["objective_rel_diff"] < 1e-6
+    d, h = p["step_backends"]
+    assert d["V"] == pytest.approx(h["V"], rel=1e-6)
+    text = (quick_run / "performance.md").read_text()
+    assert f"{ipm[0]['median_s']:.3f}" in text
+    assert f"{p['daqp_over_highs_speed']:.1f}x" in text
 
 
 def test_exact_step_given_previous_matches_exact_sequence():
@@ -94,29 +134,69 @@ def test_exact_step_given_previous_matches_exact_sequence():
 
 def test_growth_study_quick(tmp_path):
     """``run_growth_benchmark`` measures every case and its table matches re-run allocations."""
-    from allocator import allocate
+    from allocator import Settings, allocate
 
     summary = paper.run_growth_benchmark(tmp_path, config=paper.BenchmarkConfig.quick(),
                                          progress=False)
-    assert (tmp_path / "growth_full.md").is_file()
-    cases = summary["growth"]["cases"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["growth_full.json", "growth_full.md"]
+    g = summary["growth"]
+    assert g["budget_s"] is None
+    cases = g["cases"]
     assert cases and all(c["status"] == "measured" for c in cases)
+    text = (tmp_path / "growth_full.md").read_text()
+    assert "none for the whole study" in text and not HISTORY.search(text)
     for c in cases:
+        assert f"| {c['layout']} | {c['n']} | {c['T']} | {c['horizon']} | measured |" in text
         if c["horizon"] == "trajectory":
             assert c["gap"] <= paper.GROWTH_GAP_TOL
+            assert isinstance(c["parallel_stages"], bool)
             a = allocate(paper.load_problem(c["layout"], c["T"]), "penalty", w=c["w"],
-                         horizon="trajectory", gap_tol=paper.GROWTH_GAP_TOL)
+                         horizon="trajectory", settings=Settings(gap_tol=paper.GROWTH_GAP_TOL),
+                         progress=False)
             assert a.V == pytest.approx(c["V"], rel=1e-7)
+            assert all(int(k) > 0 for k in c["iterations"].split("+"))
+        else:
+            assert c["iterations"] is None and c["parallel_stages"] is None
 
 
-def test_coupling_benchmark_windows_are_lower_bounds(tmp_path):
-    """``mcpm bench coupling`` on two short resamplings: every window relaxation is a lower
-    bound on the optimum and grows with the window (nested windows, more rows); the worst
-    sample is pinned; both IPMs report their stage-1 iterations; the tables are written."""
+def test_estimate_scales_from_the_nearest_case():
+    done = {("step", 628, 24): {"solve_s": 1.0, "peak_rss_delta_mb": 10.0},
+            ("trajectory", 628, 24): {"solve_s": 2.0, "peak_rss_delta_mb": 20.0},
+            ("trajectory", 6280, 24): {"solve_s": 40.0, "peak_rss_delta_mb": 200.0}}
+    assert paper.estimate(done, "step", 6280, 48)["solve_s"] == pytest.approx(40.0)
+    # two lengths of 24 legs measured: time grows like T^1.3 there (20x for 10x)
+    est = paper.estimate(done, "trajectory", 62800, 24)
+    assert est["solve_s"] == pytest.approx(40.0 * 20.0)
+    assert est["peak_rss_delta_mb"] == pytest.approx(2000.0)
+    assert est["estimated_from"] == "T=6280, n=24"
+    assert paper.estimate({}, "step", 628, 24) is None
+
+
+def test_run_in_subprocess_reports_results_errors_and_timeouts():
+    import time
+
+    assert run_in_subprocess(divmod, (7, 2), 60.0) == ("ok", (3, 1))
+    status, msg = run_in_subprocess(int, ("x",), 60.0)
+    assert status == "error" and msg.startswith("ValueError: invalid literal")
+    t0 = time.perf_counter()
+    assert run_in_subprocess(time.sleep, (30,), 1.0) == ("timeout", None)
+    assert time.perf_counter() - t0 < 15.0  # the child was killed, not waited for
+
+
+def test_coupling_benchmark_writes_to_the_current_directory(tmp_path, monkeypatch):
+    """``mcpm bench coupling`` without ``--out`` writes ``./mcpm-bench/coupling``; on two
+    short resamplings every window relaxation is a lower bound on the optimum and grows with
+    the window (nested windows, more rows); the worst sample is pinned; both IPMs report
+    their stage-1 iterations; the tables are written."""
     from mcpm_cli.main import main
 
-    assert main(["bench", "coupling", "--lengths", "120", "200", "--out", str(tmp_path)]) == 0
-    summary = json.loads((tmp_path / "coupling.json").read_text())
+    monkeypatch.chdir(tmp_path)
+    assert default_out_dir("coupling") == tmp_path / OUT_ROOT / "coupling"
+    assert main(["bench", "coupling", "--lengths", "120", "200"]) == 0
+    out = tmp_path / OUT_ROOT / "coupling"
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["coupling.json",
+                                                                           "coupling.md"]
+    summary = json.loads((out / "coupling.json").read_text())
     assert [c["T"] for c in summary["cases"]] == [120, 200]
     for case in summary["cases"]:
         assert case["gap"] <= 1e-7 and 1 <= case["pinned"] <= case["T"]
@@ -124,7 +204,7 @@ def test_coupling_benchmark_windows_are_lower_bounds(tmp_path):
         assert all(r <= 1.0 + 1e-7 for r in ratios)
         assert all(b >= a - 1e-7 for a, b in zip(ratios[:-1], ratios[1:], strict=True))
         assert case["ipm_iterations"] > 0 and case["clarabel_iterations"] > 0
-    assert "Window relaxations" in (tmp_path / "coupling.md").read_text()
+    assert "Window relaxations" in (out / "coupling.md").read_text()
 
 
 def test_robustness_sweep_reports_certified_cases_and_errors(tmp_path):
@@ -135,11 +215,25 @@ def test_robustness_sweep_reports_certified_cases_and_errors(tmp_path):
 
     cases = [Case("2x2", 150, "penalty", 500.0), Case("2x2", 150, "penalty", 500.0, (20, 90)),
              Case("1x2", 150, "constrained", 1e-6)]
-    summary = robustness.run_robustness_benchmark(tmp_path, cases)
+    messages = []
+    summary = robustness.run_robustness_benchmark(tmp_path, cases, progress=messages.append)
     ok, window, bad = summary["cases"]
     assert ok["status"] == window["status"] == "certified"
     assert ok["gap"] <= 1e-7 and window["samples"] == 70
     assert window["objective"] <= ok["objective"] * (1 + 1e-7)  # a window relaxes the LP
+    assert ok["stage1_iterations"] > 0 and ok["stage2_tries"] and ok["stage2_tries"][0][1] > 0
     assert bad["status"].startswith("InfeasibleError")
+    assert len(messages) == 4 and messages[-1].startswith("done")
     text = (tmp_path / "robustness.md").read_text()
     assert "2 of 3 cases certified" in text
+
+
+def test_cli_defaults_are_relative_to_the_current_directory():
+    """No suite writes into the source tree or the installed package by default."""
+    from mcpm_cli.main import build_parser
+
+    parser = build_parser()
+    for suite in ("paper", "growth", "coupling", "robustness"):
+        args = parser.parse_args(["bench", suite])
+        assert args.out is None  # resolved by the suite to ./mcpm-bench/<suite>
+    assert parser.parse_args(["bench", "growth", "--case-timeout", "5"]).case_timeout == 5.0

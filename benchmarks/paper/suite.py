@@ -1,0 +1,88 @@
+"""``run_paper_benchmark``: the per-layout runs, the performance comparisons and the growth
+study, then every figure and table (``mcpm bench paper``)."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+
+from ..common import Progress, Reporter, json_default, machine_info, prepare_out_dir
+from .config import BenchmarkConfig
+from .figures import write_figures
+from .growth import run_growth
+from .performance import run_performance
+from .reports import (
+    growth_markdown,
+    performance_markdown,
+    results_markdown,
+    write_csv,
+    write_findings,
+)
+from .runs import run_layout
+
+__all__ = ["OUTPUT_FILES", "run_paper_benchmark"]
+
+OUTPUT_FILES = ("results.md", "results.csv", "performance.md", "growth.md", "summary.json",
+                "findings.md")
+"""Files written besides the four figures per layout (``fig_Ht_<layout>.png``, ``fig_Ut_``,
+``fig_bars_``, ``fig_pareto_``)."""
+
+_GROWTH_RESERVE_S = 15.0
+"""Seconds of the overall budget kept for the figures and tables after the growth study."""
+
+
+def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
+                        skip_growth: bool = False, progress: Progress = True,
+                        time_budget_s: float = 540.0, config: BenchmarkConfig | None = None
+                        ) -> dict:
+    """Run the paper benchmark and write every output file into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path, optional
+        Output folder (default ``./mcpm-bench/paper``), created if missing.
+    seed : int
+        PSO seed; all other parts are deterministic.
+    quick : bool
+        Small subset (:meth:`BenchmarkConfig.quick`: 1 x 2, w in {0, 500}, a small PSO,
+        5 front points, a tiny growth study).
+    skip_growth : bool
+        Leave out the growth study (``growth.md`` says so).
+    progress : bool or callable
+        ``True``: one line per stage on stderr; a callable receives each stage's message.
+    time_budget_s : float [s]
+        Soft wall-clock budget; the front and the growth study shrink to fit it.
+    config : BenchmarkConfig, optional
+        Overrides ``quick``.
+
+    Returns
+    -------
+    dict
+        The summary also written to ``summary.json`` (without the per-sample curves).
+    """
+    cfg = config or (BenchmarkConfig.quick() if quick else BenchmarkConfig.full())
+    rep = Reporter(progress)
+    out = prepare_out_dir(out_dir, "paper")
+    t_start = time.perf_counter()
+    deadline = t_start + time_budget_s
+    summary = {"seed": seed, "quick": quick, "config": asdict(cfg),
+               "pso_options": cfg.pso_options, "machine": machine_info(), "layouts": {}}
+    for layout in cfg.layouts:
+        summary["layouts"][layout] = run_layout(layout, cfg, seed, rep, deadline)
+    summary["performance"] = run_performance(cfg, summary["layouts"], rep, deadline)
+    if not skip_growth:
+        summary["growth"] = run_growth(cfg, rep, deadline - _GROWTH_RESERVE_S)
+    rep("writing figures and tables")
+    write_figures(summary["layouts"], cfg.w_values, out)
+    summary["wall_time_s"] = time.perf_counter() - t_start
+    (out / "results.md").write_text(results_markdown(summary))
+    write_csv(out / "results.csv", summary)
+    (out / "performance.md").write_text(performance_markdown(summary))
+    (out / "growth.md").write_text(growth_markdown(summary))
+    slim = {**summary, "layouts": {k: {kk: vv for kk, vv in v.items() if kk not in ("curves", "t")}
+                                   for k, v in summary["layouts"].items()}}
+    (out / "summary.json").write_text(json.dumps(slim, indent=1, default=json_default))
+    write_findings(json.loads((out / "summary.json").read_text()), out / "findings.md")
+    rep(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
+    return slim
