@@ -199,8 +199,8 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
 
 def _solve_direct(problem, objective, stage, solver, settings, cap, penalty) -> StageResult:
     t0 = time.perf_counter()
-    param = objective.w if objective.kind == "penalty" else objective.max_mutation
-    lp = build_direct_trajectory(problem, objective.kind, param, stage=stage, cap=cap,
+    lp = build_direct_trajectory(problem, objective.kind, w=objective.w,
+                                 max_mutation=objective.max_mutation, stage=stage, cap=cap,
                                  penalty=penalty)
     build_time = time.perf_counter() - t0
     raw = solve_lp(lp, solver, tol=min(settings.gap_tol, settings.lp_tol))

@@ -87,7 +87,7 @@ def coupling_case(T: int, layout: str = "2x2", w: float = W,
            "longest_run": _longest_run(pinned), "worst_sample": worst,
            "ipm_iterations": a.trajectory.stage1.iterations, "windows": windows}
     if clarabel:
-        lp = build_direct_trajectory(prob, "penalty", w, stage=1)
+        lp = build_direct_trajectory(prob, "penalty", w=w, stage=1)
         t0 = time.perf_counter()
         raw = solve_lp(lp, "clarabel", tol=1e-9)
         row.update(clarabel_iterations=int(raw.iterations), clarabel_status=raw.native_status,

@@ -13,6 +13,8 @@ import pytest
 from benchmarks import paper
 from benchmarks.common import OUT_ROOT, default_out_dir, run_in_subprocess
 
+pytestmark = pytest.mark.slow  # the quick paper run alone takes about 15 s
+
 FIGURES = ("fig_Ht_1x2.png", "fig_Ut_1x2.png", "fig_bars_1x2.png", "fig_pareto_1x2.png")
 HISTORY = re.compile(r"session|previously|run before|earlier run|rerun|re-run", re.IGNORECASE)
 """Development-history wording that no generated table may contain."""

@@ -36,7 +36,8 @@ from .program import LinearProgram
 __all__ = ["build_direct_trajectory", "direct_forces"]
 
 
-def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
+def build_direct_trajectory(problem, kind: str, *, w: float = 0.0,
+                            max_mutation: float | None = None, stage: int = 1,
                             cap: float | None = None,
                             penalty: float = 1000.0) -> LinearProgram:
     """Build the direct-form LP.
@@ -45,8 +46,10 @@ def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
     ----------
     problem : AllocationProblem
     kind : {"penalty", "constrained"}
-    param : float
-        ``w`` (penalty) or ``K`` [N] (constrained).
+    w : float
+        Penalty coefficient (penalty form).
+    max_mutation : float [N]
+        ``K`` of the constrained form.
     stage : {1, 2}
     cap : float [N]
         Stage 2: the stage-1 value to hold (``V`` or ``H``); only recorded (the exact penalty
@@ -57,8 +60,12 @@ def build_direct_trajectory(problem, kind: str, param: float, stage: int = 1,
     J, b = problem.J, problem.b
     T, _, n = J.shape
     fs = problem.force_scale
-    w = float(param) if kind == "penalty" else 0.0
-    K = float(param) if kind == "constrained" else None
+    if kind not in ("penalty", "constrained"):
+        raise ValueError(f"kind must be 'penalty' or 'constrained', got {kind!r}")
+    if kind == "constrained" and max_mutation is None:
+        raise ValueError("the constrained form needs max_mutation")
+    w = float(w) if kind == "penalty" else 0.0
+    K = float(max_mutation) if kind == "constrained" else None
     has_v = w > 0
     nt = T * n
     ih = nt  # h_t columns

@@ -105,7 +105,7 @@ def trajectory_target(cfg: BenchmarkConfig) -> dict:
                      "min_s": min(times), "max_s": max(times), "runs": len(times),
                      "iterations": f"{report.stage1.iterations}+{report.stage2.iterations}",
                      "V": a.V, "gap": a.gap})
-    lp = build_direct_trajectory(prob, "penalty", w, stage=1)
+    lp = build_direct_trajectory(prob, "penalty", w=w, stage=1)
     raw, t_cl = timed(solve_lp, lp, "clarabel", 1e-8)
     clar = {"variant": "Clarabel direct, sparse LP, stage 1 only (tol 1e-8)", "median_s": t_cl,
             "min_s": t_cl, "max_s": t_cl, "runs": 1, "iterations": str(raw.iterations),
