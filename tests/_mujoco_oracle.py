@@ -1,6 +1,6 @@
 """An independent rigid-body oracle for the MCPM inverse dynamics, built on MuJoCo.
 
-The model (``VALIDATION.md``, "The exact rigid oracle"), assembled at the home pose:
+The model (``docs/validation.md``, "The MuJoCo oracle"), assembled at the home pose:
 
 * ``platform``: a body with a free joint, frame at ``P`` (axes of ``{P}``), carrying the
   integrated platform's inertia; the load and every module platform are welded children
