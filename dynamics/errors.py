@@ -8,6 +8,8 @@ __all__ = [
     "TrajectoryError",
     "PoseError",
     "SingularityError",
+    "CosimError",
+    "SimulationError",
 ]
 
 
@@ -70,3 +72,12 @@ class PoseError(DynamicsError, ValueError):
 
 class SingularityError(PoseError):
     """``J_t`` is singular or worse conditioned than the configured threshold."""
+
+
+class CosimError(DynamicsError, ValueError):
+    """A co-simulation cannot be set up as asked: forces of the wrong shape or time base, not
+    exactly six motion-driven legs, an ill-conditioned motion Jacobian."""
+
+
+class SimulationError(DynamicsError):
+    """The physics engine failed during a run (a diverged or reset simulation)."""
