@@ -55,7 +55,7 @@ class CosimSettings:
     integrator: str = "RK4"
     """MuJoCo integrator; RK4 keeps faster trajectories accurate (Euler loses 20-100x there)."""
     time_constant: float | None = None
-    """Constraint time constant [s] (``solref``); default ``2 timestep``. The constraints sag
+    """Constraint time constant [s] (``solref``); default the timestep. The constraints sag
     by about ``1e-4 force tc^2``, which sets the force error."""
     damping_ratio: float = 1.0
     """Constraint damping ratio."""
@@ -83,7 +83,7 @@ class CosimSettings:
     @property
     def tc(self) -> float:
         """The constraint time constant in use [s]."""
-        return 2.0 * self.timestep if self.time_constant is None else self.time_constant
+        return self.timestep if self.time_constant is None else self.time_constant
 
     @property
     def lead(self) -> float:

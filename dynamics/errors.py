@@ -10,6 +10,7 @@ __all__ = [
     "SingularityError",
     "CosimError",
     "SimulationError",
+    "ForceFileError",
 ]
 
 
@@ -81,3 +82,26 @@ class CosimError(DynamicsError, ValueError):
 
 class SimulationError(DynamicsError):
     """The physics engine failed during a run (a diverged or reset simulation)."""
+
+
+class ForceFileError(DynamicsError, ValueError):
+    """A force file does not match the model or the trajectory: its leg columns (layout, leg
+    count), its time base, or a value.
+
+    Attributes
+    ----------
+    row : int or None
+        Data row (1-based, header excluded), when known.
+    column : str or None
+        Column name, when known.
+    """
+
+    def __init__(self, message: str, row: int | None = None, column: str | None = None):
+        self.row = row
+        self.column = column
+        where = []
+        if row is not None:
+            where.append(f"row {row}")
+        if column is not None:
+            where.append(f"column {column!r}")
+        super().__init__(f"{', '.join(where)}: {message}" if where else message)

@@ -97,7 +97,8 @@ def build_mujoco(model, motion_legs, *, timestep: float = 1e-3, integrator: str 
     timestep : float [s]
     integrator : {"RK4", "Euler", "implicitfast"}
     time_constant : float [s], optional
-        Constraint time constant (``solref``); default ``2 timestep``.
+        Constraint time constant (``solref``); default the timestep (MuJoCo's own floor of
+        two timesteps is then switched off).
     damping_ratio, impedance : float
         Constraint damping ratio and impedance (``solimp``).
     driver_mass : float [kg]
@@ -110,7 +111,7 @@ def build_mujoco(model, motion_legs, *, timestep: float = 1e-3, integrator: str 
     home = np.asarray(model.home_pose, dtype=float)
     if np.abs(home[3:]).max() > 0:
         raise ValueError("the MuJoCo model is assembled at an unrotated home pose")
-    tc = 2.0 * timestep if time_constant is None else float(time_constant)
+    tc = timestep if time_constant is None else float(time_constant)
     n = model.n_legs
     motion = np.array(sorted(int(k) for k in motion_legs), dtype=int)
     force = np.setdiff1d(np.arange(n), motion)
@@ -175,6 +176,8 @@ def build_mujoco(model, motion_legs, *, timestep: float = 1e-3, integrator: str 
     xml = "\n".join(lines)
     m = mujoco.MjModel.from_xml_string(xml)
     m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    if tc < 2.0 * timestep:  # MuJoCo would otherwise raise the time constant to 2 timestep
+        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_REFSAFE
 
     def dof(name):
         return int(m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)])

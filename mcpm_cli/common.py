@@ -60,8 +60,12 @@ def build_problem(args, lower=None, upper=None, max_mutation=None):
 
 def exit_code(err: BaseException) -> int:
     """docs/conventions.md: 2 bad input, 3 infeasible, 1 anything else."""
+    from dynamics.errors import SimulationError
+
     if isinstance(err, InfeasibleError):
         return EXIT_INFEASIBLE
+    if isinstance(err, SimulationError):
+        return EXIT_ERROR
     if isinstance(err, (DynamicsError, InvalidProblemError, UsageError)):
         return EXIT_INPUT
     return EXIT_ERROR

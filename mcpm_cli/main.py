@@ -1,4 +1,5 @@
-"""``mcpm``: model export, trajectories, allocation, weight search and the paper benchmark."""
+"""``mcpm``: model export, trajectories, allocation, weight search, co-simulation and the
+benchmarks."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import sys
 
 from . import common
 
-_SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "cmd_bench")
+_SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "cmd_cosim",
+                "cmd_bench")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -25,11 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in _SUBCOMMANDS:
-        try:
-            mod = importlib.import_module(f"mcpm_cli.{name}")
-        except ImportError:  # a subcommand whose optional dependency is missing
-            continue
-        mod.add_parser(sub)
+        importlib.import_module(f"mcpm_cli.{name}").add_parser(sub)
     return parser
 
 

@@ -1,0 +1,143 @@
+"""Files of a co-simulation: the CSV of every sample, a JSON summary and the two figures (the
+analogs of the paper's Figs 6 and 7), and those of an open-loop run."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .trajectory import POSE_COLUMNS, write_csv_atomic
+
+__all__ = ["write_cosim", "write_open_loop", "COSIM_FILES", "OPEN_LOOP_FILES"]
+
+COSIM_FILES = ("cosim.csv", "cosim.json", "fig_cosim_pose.png", "fig_cosim_forces.png")
+OPEN_LOOP_FILES = ("open_loop.csv", "open_loop.json", "fig_open_loop.png")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def write_cosim(result, out_dir: str | os.PathLike, source: str = "",
+                prefix: str = "cosim") -> list[Path]:
+    """Write ``<prefix>.csv``, ``<prefix>.json`` and the figures ``fig_<prefix>_pose.png``
+    (simulated pose against the trajectory, Fig 6) and ``fig_<prefix>_forces.png`` (the
+    motion-driven legs' forces against the allocated ones, Fig 7) into ``out_dir``.
+
+    ``source`` says where the forces came from (recorded in the JSON).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    header = ["t", *POSE_COLUMNS, *(f"{c}_ref" for c in POSE_COLUMNS), "position_error",
+              "attitude_error"]
+    for lab in result.labels:
+        header += [f"{lab}_sim", f"{lab}_alloc"]
+    forces = np.empty((result.t.size, 2 * len(result.labels)))
+    forces[:, 0::2] = result.forces_sim
+    forces[:, 1::2] = result.forces_alloc
+    data = np.column_stack([result.t, result.pose, result.pose_ref, result.position_error,
+                            result.attitude_error, forces])
+    paths = [out / f"{prefix}.csv", out / f"{prefix}.json", out / f"fig_{prefix}_pose.png",
+             out / f"fig_{prefix}_forces.png"]
+    write_csv_atomic(paths[0], header, data)
+    summary = {"source": source, **result.summary(), "passed": result.passed,
+               "failures": result.failures()}
+    _write_json(paths[1], summary)
+    _pose_figure(result, paths[2])
+    _force_figure(result, paths[3])
+    return paths
+
+
+def _pose_figure(result, path: Path) -> None:
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+    units = ("mm", "mm", "mm", "mrad", "mrad", "mrad")
+    err = result.pose - result.pose_ref
+    for i, ax in enumerate(axes.ravel()):
+        ax.plot(result.t, 1e3 * result.pose_ref[:, i], lw=2.5, color="0.7", label="trajectory")
+        ax.plot(result.t, 1e3 * result.pose[:, i], lw=1, ls="--", color="C0", label="MuJoCo")
+        ax.set_title(f"{POSE_COLUMNS[i]} [{units[i]}]", fontsize=10)
+        ax.grid(alpha=0.3)
+        tw = ax.twinx()
+        tw.plot(result.t, 1e6 * err[:, i], lw=0.8, color="C3")
+        tw.tick_params(axis="y", colors="C3", labelsize=7)
+        tw.set_ylabel(f"error [{'µm' if i < 3 else 'µrad'}]", color="C3", fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=8)
+    s = result.summary()
+    fig.suptitle(f"Simulated pose against the trajectory: max position error "
+                 f"{s['max_position_error_m'] * 1e6:.2f} µm, attitude "
+                 f"{s['max_attitude_error_rad'] * 1e6:.2f} µrad", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _force_figure(result, path: Path) -> None:
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+    err = result.force_error
+    for i, ax in enumerate(axes.ravel()):
+        ax.plot(result.t, result.forces_alloc[:, i], lw=2.5, color="0.7", label="allocated")
+        ax.plot(result.t, result.forces_sim[:, i], lw=1, ls="--", color="C0",
+                label="MuJoCo (motion-driven)")
+        ax.set_title(f"{result.labels[i]} [N]", fontsize=10)
+        ax.grid(alpha=0.3)
+        tw = ax.twinx()
+        tw.plot(result.t, err[:, i], lw=0.8, color="C3")
+        tw.tick_params(axis="y", colors="C3", labelsize=7)
+        tw.set_ylabel("error [N]", color="C3", fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=8)
+    s = result.summary()
+    fig.suptitle(f"Motion-driven legs: forces MuJoCo needs against the allocated ones "
+                 f"(max error {max(s['force_error_max_N']):.3g} N = "
+                 f"{100 * s['force_error_max_relative']:.3f} % of max |F|)", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_open_loop(result, out_dir: str | os.PathLike, source: str = "") -> list[Path]:
+    """Write ``open_loop.csv`` (time, drift), ``open_loop.json`` and ``fig_open_loop.png``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / name for name in OPEN_LOOP_FILES]
+    write_csv_atomic(paths[0], ["t", "drift"], np.column_stack([result.t, result.drift]))
+    _write_json(paths[1], {"source": source, **result.summary()})
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ok = result.drift > 0
+    ax.semilogy(result.t[ok], result.drift[ok], label="MuJoCo, every leg driven by force")
+    if result.drift_time is not None and np.isfinite(result.predicted_rate):
+        t_end = result.drift_time
+        tt = np.linspace(0.5 * t_end, t_end, 50)
+        ax.semilogy(tt, result.drift_limit * np.exp(result.predicted_rate * (tt - t_end)),
+                    ls="--", color="C3",
+                    label=f"linearised model: {result.predicted_rate:.2f} /s")
+    ax.axhline(result.drift_limit, color="0.5", lw=0.8)
+    ax.set_xlabel("t from the first sample [s]")
+    ax.set_ylabel("position drift of P [m]")
+    ax.set_title(f"Open loop: growth {result.growth_rate:.2f} /s", fontsize=11)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(paths[2], dpi=110)
+    plt.close(fig)
+    return paths
