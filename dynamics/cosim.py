@@ -502,7 +502,8 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
             d.ctrl[:] = F[i, mm.force_legs]
         mujoco.mj_forward(m, d)
         if not (np.isfinite(d.qpos).all() and abs(d.time - traj.t[i]) < 1e-6):
-            raise SimulationError(f"the simulation diverged before sample {i} (t = {traj.t[i]:g} s)")
+            raise SimulationError(f"the simulation diverged before sample {i} "
+                                  f"(t = {traj.t[i]:g} s)")
         pose[i], R = _pose_from(d.qpos)
         pos_err[i] = float(np.linalg.norm(d.qpos[:3] - qr[i, :3]))
         att_err[i] = _attitude_error(R, R_ref[i])
