@@ -586,7 +586,7 @@ def open_loop(model, traj, forces, *, drift_limit: float = 1e-3,
         ts.append(d.time - traj.t[0])
         drift.append(e)
         if e > drift_limit:
-            drift_time = d.time - traj.t[0]
+            drift_time = float(d.time - traj.t[0])
             break
     ts, drift = np.array(ts), np.array(drift)
     band = (drift > 0.1 * min(drift_limit, drift.max())) & (drift > 0)

@@ -114,11 +114,12 @@ def _force_figure(result, path: Path) -> None:
     plt.close(fig)
 
 
-def write_open_loop(result, out_dir: str | os.PathLike, source: str = "") -> list[Path]:
-    """Write ``open_loop.csv`` (time, drift), ``open_loop.json`` and ``fig_open_loop.png``."""
+def write_open_loop(result, out_dir: str | os.PathLike, source: str = "",
+                    prefix: str = "open_loop") -> list[Path]:
+    """Write ``<prefix>.csv`` (time, drift), ``<prefix>.json`` and ``fig_<prefix>.png``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / name for name in OPEN_LOOP_FILES]
+    paths = [out / f"{prefix}.csv", out / f"{prefix}.json", out / f"fig_{prefix}.png"]
     write_csv_atomic(paths[0], ["t", "drift"], np.column_stack([result.t, result.drift]))
     _write_json(paths[1], {"source": source, **result.summary()})
     plt = _plt()

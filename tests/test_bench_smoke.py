@@ -15,7 +15,9 @@ from benchmarks.common import OUT_ROOT, default_out_dir, run_in_subprocess
 
 pytestmark = pytest.mark.slow  # the quick paper run alone takes about 15 s
 
-FIGURES = ("fig_Ht_1x2.png", "fig_Ut_1x2.png", "fig_bars_1x2.png", "fig_pareto_1x2.png")
+FIGURES = ("fig_Ht_1x2.png", "fig_Ut_1x2.png", "fig_bars_1x2.png", "fig_pareto_1x2.png",
+           "fig_cosim_1x2_pose.png", "fig_cosim_1x2_forces.png", "fig_open_loop_1x2.png")
+COSIM_DATA = ("cosim_1x2.csv", "cosim_1x2.json", "open_loop_1x2.csv", "open_loop_1x2.json")
 HISTORY = re.compile(r"session|previously|run before|earlier run|rerun|re-run", re.IGNORECASE)
 """Development-history wording that no generated table may contain."""
 
@@ -40,7 +42,7 @@ def test_files_exist(quick_run):
         assert path.is_file() and path.stat().st_size > 0, name
     for name in FIGURES:
         assert (quick_run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
-    assert sorted(p.name for p in quick_run.iterdir()) == sorted((*FIGURES,
+    assert sorted(p.name for p in quick_run.iterdir()) == sorted((*FIGURES, *COSIM_DATA,
                                                                    *paper.OUTPUT_FILES))
     for name in paper.OUTPUT_FILES:
         if name.endswith(".md"):
@@ -239,3 +241,15 @@ def test_cli_defaults_are_relative_to_the_current_directory():
         args = parser.parse_args(["bench", suite])
         assert args.out is None  # resolved by the suite to ./mcpm-bench/<suite>
     assert parser.parse_args(["bench", "growth", "--case-timeout", "5"]).case_timeout == 5.0
+
+
+def test_cosim_rows_are_confirmed_and_match_their_json(quick_run):
+    """The co-simulation of the quick run (1 x 2, 60 samples) confirms the allocation, and
+    ``cosim.md`` reports what ``cosim_1x2.json`` holds."""
+    s = json.loads((quick_run / "cosim_1x2.json").read_text())
+    assert s["passed"] and s["samples"] == 60
+    assert s["motion_legs"] == [f"f12_{k}" for k in range(1, 7)]
+    md = (quick_run / "cosim.md").read_text()
+    assert f"{s['max_position_error_m'] * 1e6:.3f}" in md and "| yes |" in md
+    summary = json.loads((quick_run / "summary.json").read_text())
+    assert summary["cosim"]["1x2"]["force_error_max_N"] == s["force_error_max_N"]

@@ -7,6 +7,8 @@ On the built-in paper models (layouts 1 x 2 and 2 x 2, trajectory Eq. (27), 628 
 * the penalty form ``V_t = H_t + w U_t``: by PSO (horizon step, as the paper), exactly with
   horizon step (one LP per sample) and exactly with horizon trajectory (``min max_t V_t``);
 * the exact mutation-constrained front ``H*(K) = min H s.t. U_t <= K``;
+* the paper's co-simulation (Figs 5-7) in MuJoCo: the penalty allocation at w = 500 drives
+  every module but the last, whose legs follow the motion (``cosim.md`` and its figures);
 
 and writes figures, Markdown tables, a CSV, ``summary.json`` and ``findings.md`` (generated
 from ``summary.json``) into the output folder (default ``./mcpm-bench/paper``).
@@ -15,9 +17,10 @@ study (T up to 100,000, layouts up to 6 x 6; each case in a fresh spawned proces
 memory as the ``ru_maxrss`` delta over the process's post-import baseline).
 
 Modules: :mod:`.config` (what a run covers), :mod:`.runs` (the per-layout runs),
-:mod:`.performance` (solver ratios and the trajectory target), :mod:`.growth` (the growth
-study), :mod:`.figures`, :mod:`.reports` (tables, CSV, findings) and :mod:`.suite` (the entry
-point). Only the public API of ``dynamics`` and ``allocator`` is used.
+:mod:`.performance` (solver ratios and the trajectory target), :mod:`.cosim` (the MuJoCo
+co-simulation), :mod:`.growth` (the growth study), :mod:`.figures`, :mod:`.reports` (tables,
+CSV, findings) and :mod:`.suite` (the entry point). Only the public API of ``dynamics`` and
+``allocator`` is used.
 
 Entry points: :func:`run_paper_benchmark` (``mcpm bench paper [--quick] [--skip-growth]``,
 ``python -m benchmarks.paper``) and :func:`run_growth_benchmark` (``mcpm bench growth``).

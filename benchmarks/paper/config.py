@@ -71,6 +71,11 @@ class BenchmarkConfig:
         Layout of the trajectory-horizon target (T = 628, both stages).
     target_repeats : int
         Timed runs of each target variant (after one warm-up run).
+    cosim_layouts : tuple
+        Layouts co-simulated in MuJoCo (penalty ``perf_w``, step horizon, the last module
+        driven by motion, as in the paper's Figs 5-7).
+    cosim_samples : int or None
+        Samples of Eq. (27) for the co-simulation (``None``: all 628, 62.8 s).
     """
 
     layouts: tuple = LAYOUTS
@@ -89,6 +94,8 @@ class BenchmarkConfig:
     perf_w: float = 500.0
     target_layout: str = "2x2"
     target_repeats: int = 7
+    cosim_layouts: tuple = LAYOUTS
+    cosim_samples: int | None = None
 
     @classmethod
     def full(cls) -> BenchmarkConfig:
@@ -103,4 +110,5 @@ class BenchmarkConfig:
                    linprog_cases=(("1x2", 50),), linprog_timeout_s=20.0,
                    step_backend_layout="1x2", growth_T_layout="1x2", growth_T=(628, 2000),
                    growth_layouts=("1x2",), target_layout="1x2", target_repeats=2,
-                   growth_budget_s=20.0, growth_case_timeout_s=15.0)
+                   growth_budget_s=20.0, growth_case_timeout_s=15.0,
+                   cosim_layouts=("1x2",), cosim_samples=60)

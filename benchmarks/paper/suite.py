@@ -1,5 +1,5 @@
-"""``run_paper_benchmark``: the per-layout runs, the performance comparisons and the growth
-study, then every figure and table (``mcpm bench paper``)."""
+"""``run_paper_benchmark``: the per-layout runs, the performance comparisons, the MuJoCo
+co-simulation and the growth study, then every figure and table (``mcpm bench paper``)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from dataclasses import asdict
 
 from ..common import Progress, Reporter, json_default, machine_info, prepare_out_dir
 from .config import BenchmarkConfig
+from .cosim import cosim_markdown, run_cosim
 from .figures import write_figures
 from .growth import run_growth
 from .performance import run_performance
@@ -23,10 +24,11 @@ from .runs import run_layout
 
 __all__ = ["OUTPUT_FILES", "run_paper_benchmark"]
 
-OUTPUT_FILES = ("results.md", "results.csv", "performance.md", "growth.md", "summary.json",
-                "findings.md")
+OUTPUT_FILES = ("results.md", "results.csv", "performance.md", "growth.md", "cosim.md",
+                "summary.json", "findings.md")
 """Files written besides the four figures per layout (``fig_Ht_<layout>.png``, ``fig_Ut_``,
-``fig_bars_``, ``fig_pareto_``)."""
+``fig_bars_``, ``fig_pareto_``) and the co-simulation's files per layout
+(:func:`~benchmarks.paper.cosim.cosim_files`)."""
 
 _GROWTH_RESERVE_S = 15.0
 """Seconds of the overall budget kept for the figures and tables after the growth study."""
@@ -71,6 +73,7 @@ def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
     for layout in cfg.layouts:
         summary["layouts"][layout] = run_layout(layout, cfg, seed, rep, deadline)
     summary["performance"] = run_performance(cfg, summary["layouts"], rep, deadline)
+    summary["cosim"] = run_cosim(cfg, rep, out)
     if not skip_growth:
         summary["growth"] = run_growth(cfg, rep, deadline - _GROWTH_RESERVE_S)
     rep("writing figures and tables")
@@ -80,6 +83,7 @@ def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
     write_csv(out / "results.csv", summary)
     (out / "performance.md").write_text(performance_markdown(summary))
     (out / "growth.md").write_text(growth_markdown(summary))
+    (out / "cosim.md").write_text(cosim_markdown(summary))
     slim = {**summary, "layouts": {k: {kk: vv for kk, vv in v.items() if kk not in ("curves", "t")}
                                    for k, v in summary["layouts"].items()}}
     (out / "summary.json").write_text(json.dumps(slim, indent=1, default=json_default))
