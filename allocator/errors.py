@@ -13,6 +13,7 @@ __all__ = [
     "SolverError",
     "NotOptimalError",
     "NumericalError",
+    "SolveCancelled",
 ]
 
 
@@ -78,3 +79,9 @@ class NumericalError(SolverError):
     The banded interior-point method catches it and ends with ``Status.NUMERICAL_ERROR``, so
     a caller of :func:`~allocator.allocate` sees it as a :class:`NotOptimalError`.
     """
+
+
+class SolveCancelled(AllocationError):
+    """A solve stopped at a cancellation request (its stop event was set), between two
+    iterations. The whole-trajectory solve uses it to end its second stage when the first is
+    interrupted (Ctrl-C)."""

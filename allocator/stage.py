@@ -9,6 +9,7 @@ the stage-1 cap is known (stage 2 may be solved before it, in parallel with stag
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -130,8 +131,8 @@ def solve_stage(problem: AllocationProblem, objective: TrajectoryObjective, stag
                 solver: str, settings: Settings, *, cap: float | None = None,
                 penalty: float | None = None, delta: float | None = None,
                 tight_primal: bool | None = None,
-                callback: Callable[[int, float, float, float], None] | None = None
-                ) -> StageResult:
+                callback: Callable[[int, float, float, float], None] | None = None,
+                stop: threading.Event | None = None) -> StageResult:
     """Solve stage 1 (``cap=None``) or stage 2 (the tie-break under ``cap``) of ``objective``.
 
     Stage 2 is the exact-penalty form ``min M S + mean_t V_t`` (``M = penalty``, default
@@ -139,7 +140,8 @@ def solve_stage(problem: AllocationProblem, objective: TrajectoryObjective, stag
     need the stage-1 value. ``delta`` (IPM): the dual regularisation (``None``: default).
     ``tight_primal`` (IPM, penalty stage 2): run to a primal tolerance ``ipm_tol / w``;
     ``None`` means from ``settings.stage2_primal_samples`` samples on. ``callback`` (IPM) is
-    told of every iteration.
+    told of every iteration; ``stop`` (IPM), once set, ends the solve with
+    :class:`~allocator.errors.SolveCancelled` within one iteration.
 
     Raises
     ------
@@ -151,7 +153,7 @@ def solve_stage(problem: AllocationProblem, objective: TrajectoryObjective, stag
     penalty = settings.stage2_weight(problem.n_samples) if penalty is None else penalty
     if solver == "ipm":
         return _solve_ipm(problem, objective, stage, settings, cap, penalty, delta,
-                          tight_primal, callback)
+                          tight_primal, callback, stop)
     if solver not in TRAJECTORY_SOLVERS:
         raise InvalidProblemError("solver", f"unknown trajectory solver {solver!r}; one of "
                                   f"{TRAJECTORY_SOLVERS}")
@@ -159,7 +161,7 @@ def solve_stage(problem: AllocationProblem, objective: TrajectoryObjective, stag
 
 
 def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_primal,
-               callback) -> StageResult:
+               callback, stop=None) -> StageResult:
     t0 = time.perf_counter()
     if objective.kind == "penalty":
         slp = build_penalty_trajectory(problem, objective.w, stage=stage, cap=cap,
@@ -183,7 +185,7 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
     # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
     # multipliers suffices, without the IPM's projection to exact dual feasibility
     sol = solve_staged(slp, settings, tol=tol, delta=delta, certify=stage == 1,
-                       callback=callback, **kw)
+                       callback=callback, stop=stop, **kw)
     common = dict(status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
                   build_time=build_time, tight_primal=tight_primal, penalty=penalty)
     if sol.status == Status.INFEASIBLE:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
@@ -108,9 +109,13 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
                 stack.enter_context(blas_controller().limit(limits=1, user_api="blas"))
             # the weighted stage 2 does not depend on the stage-1 value: solve it meanwhile
             pool = ThreadPoolExecutor(1, thread_name_prefix="mcpm-stage2")
+            stop = threading.Event()
             pending = pool.submit(_stage.solve_stage, problem, objective, 2, solver, settings,
-                                  callback=_callback(bars, 2))
+                                  callback=_callback(bars, 2), stop=stop)
             stack.callback(pool.shutdown, wait=True, cancel_futures=True)
+            # runs first on the way out: if stage 1 raises (an error, or Ctrl-C), stage 2 ends
+            # at its next iteration instead of running to the end
+            stack.callback(stop.set)
         one = _stage_one(problem, objective, solver, settings, bars)
         if pending is not None:
             try:

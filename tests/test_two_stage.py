@@ -295,3 +295,57 @@ def test_window_of_a_finely_resampled_trajectory_is_certified(paper_dynamics):
     assert a.V <= a.trajectory.stage1.objective * (1 + 1e-8) * (1 + 1e-9)
     r = a.residuals(prob)
     assert r["dynamics_relative"] <= 1e-12
+
+
+def test_a_set_stop_event_cancels_the_ipm_between_iterations():
+    """The stop event the parallel stage 2 is given ends its IPM with SolveCancelled."""
+    import threading
+
+    from allocator.backends.banded_ipm import solve_staged
+    from allocator.errors import SolveCancelled
+    from allocator.formulations.staged import build_penalty_trajectory
+
+    slp = build_penalty_trajectory(synthetic_problem(30, 12, seed=3), 50.0)
+    stop = threading.Event()
+    seen = []
+
+    def callback(it, *_):
+        seen.append(it)
+        if it == 3:
+            stop.set()
+
+    with pytest.raises(SolveCancelled, match="iteration 3"):
+        solve_staged(slp, callback=callback, stop=stop)
+    assert seen == [0, 1, 2, 3]
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_both_stages_promptly():
+    """SIGINT during a long whole-trajectory solve (2 x 2, 20,000 samples, stages in two
+    threads) ends the call with KeyboardInterrupt and no thread left running, in well under
+    the time the second stage alone would take (tens of seconds)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent("""
+        import os, signal, threading, time
+        from allocator import AllocationProblem, allocate
+        from dynamics import inverse_dynamics, paper_model, paper_trajectory
+        d = inverse_dynamics(paper_model("2x2"), paper_trajectory().resample(20000))
+        p = AllocationProblem(d.J, d.b)
+        sent = {}
+        def fire():
+            sent["t"] = time.perf_counter()
+            os.kill(os.getpid(), signal.SIGINT)
+        threading.Timer(3.0, fire).start()
+        try:
+            allocate(p, "penalty", w=500, horizon="trajectory", progress=False)
+            print("finished")
+        except KeyboardInterrupt:
+            print(f"interrupted {time.perf_counter() - sent['t']:.3f} {threading.active_count()}")
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=600).stdout.split()
+    assert out[0] == "interrupted", out
+    assert float(out[1]) < 5.0 and int(out[2]) == 1

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -37,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from ..errors import NumericalError
+from ..errors import NumericalError, SolveCancelled
 from ..formulations.staged import StagedLP
 from ..result import Status
 from ..settings import Settings
@@ -627,6 +628,7 @@ def solve_staged(
     refine_gap: float | None = None,
     certify: bool = True,
     callback: Callable[[int, float, float, float], None] | None = None,
+    stop: threading.Event | None = None,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -667,6 +669,9 @@ def solve_staged(
     callback : callable, optional
         Called as ``callback(it, gap, pres, dres)`` once per iteration with the relative gap
         and residuals of the iterate (progress reports; it must not raise).
+    stop : threading.Event, optional
+        Checked before every iteration; once set, the solve raises
+        :class:`~allocator.errors.SolveCancelled` (within one iteration).
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -690,6 +695,7 @@ def solve_staged(
         refine_gap=refine_gap,
         certify=certify,
         callback=callback,
+        stop=stop,
     )
     t0 = time.perf_counter()
     its = 0
@@ -708,7 +714,7 @@ def solve_staged(
 
 def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: float | None,
                 max_iter: int, delta: float, refine: int | None, refine_gap: float | None,
-                certify: bool, callback) -> StagedSolution:
+                certify: bool, callback, stop=None) -> StagedSolution:
     """One interior-point solve (see :func:`solve_staged`)."""
     n_correctors = settings.ipm_correctors
     dual_tol = settings.ipm_dual_tol
@@ -756,6 +762,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
             )
             if callback is not None:
                 callback(it, gap, pres, dres)
+            if stop is not None and stop.is_set():
+                raise SolveCancelled(f"banded IPM stopped at iteration {it} on request")
             merit = max(gap, pres / ptol * tol, dres / dual_tol * tol)
             if best is None or merit < best["merit"]:
                 best = dict(
