@@ -149,6 +149,9 @@ class Allocation:
         Dual bound and gap for exact methods; for horizon ``step`` the gap is the worst over
         samples of the per-sample gaps.
     solve_time, build_time : float [s]
+        Two phases that do not overlap: building the programs, and solving them (with the
+        certification and verification); for the trajectory horizon their sum is the wall
+        clock of the call (a stage 2 built while stage 1 runs counts in ``solve_time``).
     info : dict
         Backend specifics of the per-sample and family methods (iterations, per-sample gaps,
         PSO history, ...).

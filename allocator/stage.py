@@ -16,10 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .backends import solve_lp
 from .backends.banded_ipm import StagedSolution, solve_staged
 from .errors import InvalidProblemError, NotOptimalError
-from .formulations.direct import build_direct_trajectory, direct_forces
 from .formulations.staged import (
     StagedLP,
     build_constrained_trajectory,
@@ -200,6 +198,9 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
 
 
 def _solve_direct(problem, objective, stage, solver, settings, cap, penalty) -> StageResult:
+    from .backends import solve_lp
+    from .formulations.direct import build_direct_trajectory, direct_forces
+
     t0 = time.perf_counter()
     lp = build_direct_trajectory(problem, objective.kind, w=objective.w,
                                  max_mutation=objective.max_mutation, stage=stage, cap=cap,

@@ -128,6 +128,7 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
     penalties = [M, *(f * M for f in settings.stage2_penalty_retries)]
     tries: list[tuple[float, int]] = []  # (penalty, iterations) of every stage-2 solve
     tight = None  # stage 2's primal tolerance: by the number of samples, until found too loose
+    serial_build = 0.0  # build time of the stage-2 solves made after stage 1 (not overlapped)
     k = 0
     while True:
         penalty = penalties[k]
@@ -137,6 +138,7 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
             res = _stage.solve_stage(problem, objective, 2, solver, settings, cap=cap,
                                      penalty=penalty, delta=one.delta, tight_primal=tight,
                                      callback=_callback(bars, 2))
+            serial_build += res.build_time
         if res.forces is None:
             raise NotOptimalError(solver, "stage 2 reported infeasible although stage 1's "
                                   "forces satisfy it", res.status)
@@ -194,10 +196,13 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
         max_mutation=objective.max_mutation,
     )
     cert = Certificate(V2, float(dual1), max(float(gap1), 0.0), f"{solver} dual (stage 1)")
-    # wall clock of both stages (they may overlap), builds and retries included
-    solve_time = time.perf_counter() - t_start
+    # two phases that do not overlap and add up to the wall clock: building the LPs on the
+    # critical path (stage 1's, and stage 2's when it runs after stage 1), and the rest
+    # (solves, certification, verification; a parallel stage 2 is built during stage 1)
+    build_time = one.build_time + serial_build
+    solve_time = time.perf_counter() - t_start - build_time
     return Allocation(F, objective.kind, solver, Status.OPTIMAL, objective.w, "trajectory", V2,
-                      cert, solve_time, one.build_time + res.build_time, trajectory=report)
+                      cert, solve_time, build_time, trajectory=report)
 
 
 def _stage_one(problem, objective: TrajectoryObjective, solver: str, settings: Settings,

@@ -15,6 +15,15 @@ __all__ = ["RawSolution", "register_lp_backend", "available_lp_backends", "solve
 
 _log = logging.getLogger(__name__)
 _LP_BACKENDS: dict[str, Callable] = {}
+_BUILTINS_LOADED = False
+
+
+def _load_builtins() -> None:
+    """Import the built-in backend modules once (they register themselves)."""
+    global _BUILTINS_LOADED
+    if not _BUILTINS_LOADED:
+        _BUILTINS_LOADED = True
+        from . import _clarabel, _highs, _scipy  # noqa: F401  (registration side effects)
 
 
 @dataclass(frozen=True)
@@ -53,11 +62,13 @@ def register_lp_backend(name: str, func: Callable) -> None:
 
 def available_lp_backends() -> list[str]:
     """Names of the registered LP backends."""
+    _load_builtins()
     return sorted(_LP_BACKENDS)
 
 
 def solve_lp(lp, solver: str = "clarabel", tol: float = 1e-9) -> RawSolution:
     """Solve a :class:`LinearProgram` with a registered backend."""
+    _load_builtins()
     try:
         func = _LP_BACKENDS[solver]
     except KeyError as err:

@@ -863,3 +863,23 @@ def _primal_infeasible(op: _Op, lam: np.ndarray, e: np.ndarray, c_norm: float) -
         return False
     aty, ats = op.apply_t(lam)
     return max(float(np.max(np.abs(aty))), abs(ats)) / -et_l < 1e-9
+
+
+def kernels_cached() -> bool:
+    """Whether the compiled kernels are in numba's on-disk cache (``False`` before their first
+    use after an install or a change: the first solve then compiles them, about 10 s).
+
+    Without numba there is nothing to compile (``True``).
+    """
+    if LegKernelOperator is None:
+        return True
+    import os
+
+    from . import _ipm_kernels
+
+    try:
+        paths = [f._cache._cache_file._index_path for f in vars(_ipm_kernels).values()
+                 if hasattr(f, "_cache") and hasattr(f, "py_func")]
+    except AttributeError:  # a numba without these cache internals: assume cached
+        return True
+    return all(os.path.exists(p) for p in paths)

@@ -7,7 +7,6 @@ inspectable program that any backend can solve.
 * :mod:`.family` -- the cvxpy family (LP, SOCP, QP) behind every method.
 """
 
-from .direct import build_direct_trajectory, direct_forces
 from .program import LinearProgram
 from .sample import SampleLP
 from .staged import (
@@ -29,3 +28,14 @@ __all__ = [
     "staged_forces",
     "trajectory_dual_bound",
 ]
+
+_LAZY = {"build_direct_trajectory": ".direct", "direct_forces": ".direct"}
+"""Names whose module imports scipy.sparse: loaded on first use."""
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
 __all__ = ["LinearProgram"]
 
@@ -61,6 +60,8 @@ class LinearProgram:
 
     def stacked_inequalities(self):
         """All inequalities, variable bounds included, as one ``(A, rhs)`` with ``A z <= rhs``."""
+        import scipy.sparse as sp
+
         blocks, rhs = [], []
         N = self.n_variables
         if self.A_ub is not None:

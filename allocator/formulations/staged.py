@@ -21,7 +21,6 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..problem import AllocationProblem
 from .program import LinearProgram
@@ -203,6 +202,8 @@ class StagedLP:
             parts_i.append(rows[ti, ri])
             parts_j.append(np.full(ti.size, T * p))
             parts_v.append(self.g[ti, ri])
+        import scipy.sparse as sp
+
         i = np.concatenate(parts_i)
         A = sp.coo_matrix(
             (np.concatenate(parts_v), (i, np.concatenate(parts_j))), shape=(T * r, N)
