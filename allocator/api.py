@@ -15,6 +15,8 @@ method          objective                                               solved b
 ``family``      see :func:`allocator.family_solve.solve_family`         cvxpy / qpsolvers
 =============== ======================================================= ==================
 
+``"mp"`` and ``"moore_penrose"`` are other names of ``least_norm`` (:data:`ALIASES`).
+
 Every result is verified from the returned forces (dynamics residual, bounds, mutation) and
 carries a :class:`~allocator.result.Certificate` (dual bound and relative gap). A gap above
 ``settings.gap_tol`` (default ``1e-7``) or a backend status short of optimal raises
@@ -27,18 +29,40 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InvalidProblemError
-from .family_solve import solve_family
+from .family_solve import check_solver, family_solvers, solve_family
 from .per_sample import least_norm_allocation, step_allocation
 from .problem import AllocationProblem
 from .result import Allocation
 from .settings import Settings
-from .stage import TrajectoryObjective
+from .stage import TRAJECTORY_SOLVERS, TrajectoryObjective
 from .two_stage import solve_trajectory
 
-__all__ = ["allocate", "METHODS"]
+__all__ = ["allocate", "METHODS", "ALIASES", "W_MAX"]
 
 METHODS = ("least_norm", "minmax", "penalty", "constrained", "family")
-_ALIASES = {"mp": "least_norm", "moore_penrose": "least_norm"}
+ALIASES = {"mp": "least_norm", "moore_penrose": "least_norm"}
+"""Other names :func:`allocate` accepts for a method."""
+W_MAX = 1e9
+"""Largest penalty coefficient: beyond it the peak force ``H`` falls below the solvers'
+tolerance in ``V = H + w U``. To bound the mutation, use ``method="constrained"``."""
+K_MAX_SCALE = 1e12
+"""Largest ``max_mutation`` of the constrained form, in units of the problem's force scale."""
+_PER_SAMPLE = ("least_norm", "minmax")
+
+
+def _method_names() -> str:
+    """Every accepted method name, aliases included, for messages."""
+    alias = {m: [a for a, t in ALIASES.items() if t == m] for m in METHODS}
+    return ", ".join(m + (f" (also {', '.join(alias[m])})" if alias[m] else "")
+                     for m in METHODS)
+
+
+def _check_method(method) -> str:
+    """The canonical method name; raises naming every accepted one."""
+    name = ALIASES.get(method, method) if isinstance(method, str) else None
+    if name not in METHODS:
+        raise InvalidProblemError("method", f"unknown {method!r}; one of {_method_names()}")
+    return name
 
 
 def _check_w(w) -> float:
@@ -48,52 +72,144 @@ def _check_w(w) -> float:
         raise InvalidProblemError("w", f"must be a number, got {w!r}") from err
     if not np.isfinite(w) or w < 0:
         raise InvalidProblemError("w", f"must be finite and >= 0, got {w}")
+    if w > W_MAX:
+        raise InvalidProblemError("w", f"must be <= {W_MAX:g}, got {w:g}: beyond it the peak "
+                                  f"force falls below the solvers' tolerance in V = H + w U "
+                                  f"(method='constrained' bounds the mutation)")
     return w
 
 
-def _check_K(K) -> float:
+def _check_K(K, problem: AllocationProblem) -> float:
     try:
         K = float(K)
     except (TypeError, ValueError) as err:
         raise InvalidProblemError("max_mutation", f"must be a number, got {K!r}") from err
     if not (K > 0) or np.isnan(K):
         raise InvalidProblemError("max_mutation", f"K must be > 0, got {K}")
+    limit = K_MAX_SCALE * problem.force_scale
+    if K > limit:
+        free = 2.0 * float(np.abs(problem.least_norm).max())
+        raise InvalidProblemError("max_mutation", f"K = {K:g} N exceeds {limit:.3g} N "
+                                  f"({K_MAX_SCALE:g} times the force scale); any K >= "
+                                  f"{free:.6g} N (twice the peak least-norm force) already "
+                                  f"leaves the forces unconstrained")
     return K
+
+
+def _check_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InvalidProblemError("seed", f"must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def _check_applicable(method: str, w: float, horizon: str, max_mutation, solver, optimizer,
+                      seed, pso_options, settings, family: dict) -> None:
+    """Raise :class:`InvalidProblemError` naming an argument given to a method it does not
+    apply to (no argument is silently ignored)."""
+    if family and method != "family":
+        raise InvalidProblemError(next(iter(family)), "only valid with method='family'")
+    if w != 0 and method not in ("penalty", "family"):
+        raise InvalidProblemError("w", f"applies to method='penalty' or 'family', not "
+                                  f"{method!r}")
+    if horizon == "trajectory" and method in _PER_SAMPLE:
+        raise InvalidProblemError("horizon", f"'trajectory' applies to method='penalty' "
+                                  f"({method!r} is solved per sample)")
+    if max_mutation is not None and method != "constrained":
+        raise InvalidProblemError("max_mutation", f"applies to method='constrained', not "
+                                  f"{method!r} (a per-leg bound goes into "
+                                  f"AllocationProblem(max_mutation=...))")
+    if optimizer == "pso":
+        if method != "penalty" or horizon != "step":
+            raise InvalidProblemError("optimizer", "PSO is available for method='penalty' "
+                                      "with horizon='step' (as the paper runs it)")
+        for name, value in (("solver", solver), ("settings", settings)):
+            if value is not None:
+                raise InvalidProblemError(name, "applies to the exact solvers, not "
+                                          "optimizer='pso'")
+        return
+    for name, value in (("seed", seed), ("pso_options", pso_options)):
+        if value is not None:
+            raise InvalidProblemError(name, "applies to optimizer='pso' only")
+
+
+def _trajectory_solver(solver) -> str:
+    """The trajectory-horizon solver (default ``"ipm"``); raises listing the valid names."""
+    if solver is None:
+        return "ipm"
+    if solver not in TRAJECTORY_SOLVERS:
+        raise InvalidProblemError("solver", f"unknown trajectory solver {solver!r}; one of "
+                                  f"{', '.join(TRAJECTORY_SOLVERS)}")
+    return solver
+
+
+def _least_norm(problem: AllocationProblem, solver, settings: Settings) -> Allocation:
+    """Closed form without limits (``solver`` ``None`` or ``"svd"``); with limits, or with a
+    QP solver named, the ``sq2``/``sum`` member of the family."""
+    limited = problem.has_bounds or problem.max_mutation is not None
+    if solver in (None, "svd") and not limited:
+        return least_norm_allocation(problem, settings)
+    if solver == "svd" or (solver is not None and not isinstance(solver, str)):
+        raise InvalidProblemError("solver", f"{solver!r} cannot take bounds or a mutation "
+                                  f"bound; with them one of "
+                                  f"{', '.join(family_solvers(qp=True))}")
+    if solver is not None:
+        try:
+            check_solver(solver, qp=True)
+        except InvalidProblemError as err:
+            raise InvalidProblemError("solver", f"unknown solver {solver!r}; one of svd "
+                                      f"(closed form, no limits), "
+                                      f"{', '.join(family_solvers(qp=True))}") from err
+    problem.check_bounds()  # InfeasibleError naming the first sample
+    res = solve_family(problem, w=0.0, solver=solver or "osqp", aggregate="sum",
+                       force_norm="sq2", mutation_norm="sq2", settings=settings)
+    return Allocation(**{**res.__dict__, "method": "least_norm"})
 
 
 def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 0.0,
              horizon: str = "step", max_mutation: float | None = None, solver: str | None = None,
-             optimizer: str = "exact", seed: int = 0, pso_options=None,
+             optimizer: str = "exact", seed: int | None = None, pso_options=None,
              settings: Settings | None = None, progress: bool | None = None,
              **family) -> Allocation:
     """Allocate leg forces along a trajectory.
+
+    Every argument applies to some methods only; one given to a method it does not apply to
+    raises :class:`InvalidProblemError` naming it (none is silently ignored).
 
     Parameters
     ----------
     problem : AllocationProblem
         ``J: (T, 6, n)`` [m/m, m/rad], ``b: (T, 6)`` [N, N·m] and optional limits.
-    method : {"least_norm", "mp", "minmax", "penalty", "constrained", "family"}
+    method : {"least_norm", "mp", "moore_penrose", "minmax", "penalty", "constrained", \
+"family"}
+        ``"mp"`` and ``"moore_penrose"`` are other names of ``"least_norm"``.
     w : float
-        Penalty coefficient (``penalty``, ``family``), ``>= 0``.
+        Penalty coefficient (``penalty``, ``family``), ``0 <= w <=`` :data:`W_MAX`.
     horizon : {"step", "trajectory"}
-        For ``penalty``: greedy sample by sample, or the whole trajectory.
+        For ``penalty``: greedy sample by sample, or the whole trajectory. ``"trajectory"``
+        is refused for the per-sample methods ``least_norm`` and ``minmax``; ``constrained``
+        and ``family`` always cover the whole trajectory.
     max_mutation : float [N]
-        ``K`` for ``constrained`` (``> 0``).
+        ``K`` for ``constrained`` (``> 0``, at most :data:`K_MAX_SCALE` times the force
+        scale); a per-leg bound for any method is ``AllocationProblem(max_mutation=...)``.
     solver : str, optional
-        Step horizon: ``"daqp"`` (default), ``"highs"``, ``"clarabel"``; trajectory horizon:
-        ``"ipm"`` (default; block-banded interior point), ``"clarabel"``, ``"highs"``,
-        ``"linprog"``; family: a cvxpy solver name or a lower-case qpsolvers name.
+        ``least_norm``: ``"svd"`` (default without limits; closed form) or a QP solver of
+        :func:`~allocator.family_solve.family_solvers` (default ``"osqp"`` with limits);
+        step horizon (``minmax``, ``penalty``): ``"daqp"`` (default), ``"highs"``,
+        ``"clarabel"``; trajectory horizon (``penalty``, ``constrained``): ``"ipm"``
+        (default; block-banded interior point), ``"clarabel"``, ``"highs"``, ``"linprog"``;
+        ``family``: a cvxpy solver name or a lower-case qpsolvers name. Another name raises
+        :class:`InvalidProblemError` listing the valid ones.
     optimizer : {"exact", "pso"}
         ``"pso"`` runs the paper's particle swarm (penalty, horizon step only).
     seed, pso_options
-        For ``optimizer="pso"``.
+        For ``optimizer="pso"`` only (``seed``: an integer >= 0, default 0).
     settings : Settings, optional
         Tolerances, iteration limits and policies of the exact solvers (default
         ``Settings()``).
     progress : bool, optional
-        Show progress bars on stderr (default: when stderr is a terminal): the PSO's samples,
-        or, for the trajectory horizon with ``"ipm"``, each stage's interior-point iterations
-        with their relative gap.
+        Show progress bars on stderr (default: when stderr is a terminal) where there are
+        any: the PSO's samples, or, for the trajectory horizon with ``"ipm"``, each stage's
+        interior-point iterations with their relative gap.
     **family
         ``aggregate``, ``force_norm``, ``mutation_norm`` for ``method="family"``.
 
@@ -104,51 +220,46 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
     Raises
     ------
     InvalidProblemError
-        An argument is invalid; its name is the error's ``argument``.
+        An argument is invalid or does not apply to the method; its name is the error's
+        ``argument``.
     InfeasibleError
-        No forces satisfy the dynamics and the limits.
+        No forces satisfy the dynamics and the limits (the message names the first
+        infeasible sample, counted from 1, when the bounds alone fail).
     NotOptimalError
         The solver stopped short of a certified optimum.
     """
     if not isinstance(problem, AllocationProblem):
         raise InvalidProblemError("problem", "expected an AllocationProblem")
-    if settings is None:
-        settings = Settings()
-    elif not isinstance(settings, Settings):
+    if settings is not None and not isinstance(settings, Settings):
         raise InvalidProblemError("settings", "expected an allocator.Settings")
-    method = _ALIASES.get(method, method)
-    if method not in METHODS:
-        raise InvalidProblemError("method", f"unknown {method!r}; one of {METHODS}")
+    method = _check_method(method)
     if horizon not in ("step", "trajectory"):
         raise InvalidProblemError("horizon", f"must be 'step' or 'trajectory', got {horizon!r}")
     if optimizer not in ("exact", "pso"):
         raise InvalidProblemError("optimizer", f"must be 'exact' or 'pso', got {optimizer!r}")
-    if family and method != "family":
-        raise InvalidProblemError(next(iter(family)), "only valid with method='family'")
     w = _check_w(w)
+    _check_applicable(method, w, horizon, max_mutation, solver, optimizer, seed, pso_options,
+                      settings, family)
     if optimizer == "pso":
-        if method != "penalty" or horizon != "step":
-            raise InvalidProblemError("optimizer", "PSO is available for method='penalty' with "
-                                      "horizon='step' (as the paper runs it)")
         from .pso import pso_penalty_step
 
+        seed = 0 if seed is None else _check_seed(seed)
         return pso_penalty_step(problem, w, pso_options, seed=seed, progress=progress)
+    settings = Settings() if settings is None else settings
     if method == "least_norm":
-        if problem.has_bounds or problem.max_mutation is not None:
-            res = solve_family(problem, w=0.0, solver=solver or "osqp", aggregate="sum",
-                               force_norm="sq2", mutation_norm="sq2", settings=settings)
-            return Allocation(**{**res.__dict__, "method": "least_norm"})
-        return least_norm_allocation(problem, settings)
+        return _least_norm(problem, solver, settings)
     if method == "minmax":
         return step_allocation(problem, 0.0, solver, settings, "minmax")
     if method == "penalty":
         if horizon == "step":
             return step_allocation(problem, w, solver, settings, "penalty")
         return solve_trajectory(problem, TrajectoryObjective("penalty", w=w),
-                                solver or "ipm", settings, progress)
+                                _trajectory_solver(solver), settings, progress)
     if method == "constrained":
         if max_mutation is None:
             raise InvalidProblemError("max_mutation", "method='constrained' needs K > 0")
-        objective = TrajectoryObjective("constrained", max_mutation=_check_K(max_mutation))
-        return solve_trajectory(problem, objective, solver or "ipm", settings, progress)
+        objective = TrajectoryObjective("constrained",
+                                        max_mutation=_check_K(max_mutation, problem))
+        return solve_trajectory(problem, objective, _trajectory_solver(solver), settings,
+                                progress)
     return solve_family(problem, w=w, solver=solver, settings=settings, **family)

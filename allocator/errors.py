@@ -2,6 +2,8 @@
 
 Every error raised on purpose by :mod:`allocator` derives from :class:`AllocationError`, so a
 caller can catch one root. Subclasses say what went wrong and carry where (argument, sample).
+Messages count samples and legs from 1 (sample ``k`` is data row ``k`` of a trajectory or
+force CSV); attributes such as :attr:`InfeasibleError.sample` are 0-based indices.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ class InfeasibleError(AllocationError):
     Attributes
     ----------
     sample : int or None
-        Index (0-based) of the first sample found infeasible, if known.
+        Index (0-based) of the first sample found infeasible, if known; the message counts
+        samples from 1 (sample ``sample + 1``).
     violation : float or None
         Least achievable violation of the bounds at that sample [N], if known.
     """

@@ -7,11 +7,14 @@ lower-case names) on directly assembled matrices, with a Lagrangian dual bound.
 
 from __future__ import annotations
 
+import logging
 import time
+import warnings
+from contextlib import contextmanager
 
 import numpy as np
 
-from .errors import InfeasibleError, NotOptimalError, SolverError
+from .errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
 from .formulations.family import (
     build_family_cvxpy,
     build_family_qp,
@@ -23,7 +26,9 @@ from .result import Allocation, Certificate, Status
 from .settings import Settings
 from .verification import verify
 
-__all__ = ["solve_family"]
+__all__ = ["solve_family", "family_solvers", "check_solver"]
+
+_log = logging.getLogger(__name__)
 
 
 def solve_family(problem, w: float = 0.0, solver: str | None = None,
@@ -36,20 +41,87 @@ def solve_family(problem, w: float = 0.0, solver: str | None = None,
     problem : AllocationProblem
     w : float >= 0
     solver : str, optional
-        cvxpy solver name (``"CLARABEL"``, ``"OSQP"``, ``"HIGHS"``, ...); for the QP member
-        also ``"osqp"``/``"clarabel"``/``"daqp"``... through qpsolvers (lower case).
+        cvxpy solver name (``"CLARABEL"``, the default, ``"OSQP"``, ``"HIGHS"``, ...; any
+        case); for the QP member a lower-case name goes through qpsolvers (``"osqp"``,
+        ``"clarabel"``, ``"daqp"``, ...). :func:`family_solvers` lists them; another name
+        raises :class:`~allocator.errors.InvalidProblemError`.
     force_norm, mutation_norm : {"inf", "2", "sq2"}
     aggregate : {"max", "sum"}
     settings : Settings, optional
         ``gap_tol`` is the accepted residual; the accepted gap is ``10 gap_tol`` (an
         interior-point optimum is accurate to its tolerance only).
+
+    Warnings of the solver libraries are logged (``logging``, INFO), not shown.
+
+    Raises
+    ------
+    InfeasibleError
+        The solver reports the member infeasible (naming the first sample when the bounds
+        alone fail).
     """
     settings = Settings() if settings is None else settings
     check_family(force_norm, mutation_norm, aggregate)
-    if solver is not None and solver.islower() and is_qp(force_norm, mutation_norm, aggregate):
+    qp = is_qp(force_norm, mutation_norm, aggregate)
+    route = "cvxpy" if solver is None else check_solver(solver, qp)
+    if route == "qpsolvers":
         return _solve_qp(problem, w, solver, settings.gap_tol)
-    return _solve_cvxpy(problem, w, solver or "CLARABEL", force_norm, mutation_norm, aggregate,
-                        settings.gap_tol)
+    return _solve_cvxpy(problem, w, (solver or "CLARABEL").upper(), force_norm, mutation_norm,
+                        aggregate, settings.gap_tol)
+
+
+def family_solvers(qp: bool) -> tuple[str, ...]:
+    """Solver names :func:`solve_family` accepts: the installed cvxpy solvers (upper case,
+    any case accepted) and, for the ``sq2``/``sum`` QP, the qpsolvers ones (lower case)."""
+    import cvxpy as cp
+
+    names = list(cp.installed_solvers())
+    if qp:
+        import qpsolvers
+
+        names += list(qpsolvers.available_solvers)
+    return tuple(names)
+
+
+def check_solver(solver, qp: bool) -> str:
+    """``"qpsolvers"`` or ``"cvxpy"``: where ``solver`` goes; raises
+    :class:`InvalidProblemError` listing the valid names if it is none of them."""
+    import cvxpy as cp
+
+    if isinstance(solver, str):
+        if qp and solver.islower():
+            import qpsolvers
+
+            if solver in qpsolvers.available_solvers:
+                return "qpsolvers"
+        if solver.upper() in cp.installed_solvers():
+            return "cvxpy"
+    raise InvalidProblemError("solver", f"unknown solver {solver!r}; one of "
+                              f"{', '.join(family_solvers(qp))}")
+
+
+@contextmanager
+def _solver_warnings(solver: str):
+    """Collect the warnings a solver library emits and log them (``logging``, INFO), so they
+    do not reach the terminal; yields the list of caught warnings."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield caught
+    for item in caught:
+        _log.info("%s: %s: %s", solver, item.category.__name__, item.message)
+
+
+def _reports_infeasible(*texts) -> bool:
+    """Whether a solver's status or warnings say the problem is (primal) infeasible."""
+    text = " ".join(str(t) for t in texts).lower().replace("_", " ")
+    return "primal infeasible" in text or "primalinfeasible" in text
+
+
+def _infeasible(problem, solver: str) -> InfeasibleError:
+    """The error of an infeasible member: the first infeasible sample if the bounds alone
+    fail, else the per-leg mutation bound."""
+    problem.check_bounds()
+    return InfeasibleError(f"{solver}: infeasible: the force bounds hold at every sample alone "
+                           f"but not together with the per-leg mutation bound")
 
 
 def _finish(problem, F, w, solver, force_norm, mutation_norm, aggregate, bound, t_solve,
@@ -82,8 +154,7 @@ def _solve_cvxpy(problem, w, solver, force_norm, mutation_norm, aggregate, gap_t
     raw_dual, status = _solve_cvxpy_raw(prob, solver)
     t_solve = time.perf_counter() - t1
     if status in ("infeasible", "infeasible_inaccurate"):
-        raise InfeasibleError(f"{solver}: the family problem is infeasible (bounds or mutation "
-                              "bound)")
+        raise _infeasible(problem, solver)
     if status != "optimal":
         raise NotOptimalError(solver, f"cvxpy status {status}", status)
     F = np.asarray(fam.tau.value) * fs
@@ -111,14 +182,16 @@ def _solve_cvxpy_raw(prob, solver: str):
         opts = {"OSQP": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000,
                          "polishing": True}}.get(solver, {})
         try:
-            prob.solve(solver=solver, **opts)
+            with _solver_warnings(solver):
+                prob.solve(solver=solver, **opts)
         except cp.error.SolverError as err:
             raise SolverError(solver, f"cvxpy: {err}") from err
         return None, prob.status
     data, chain, inverse = prob.get_problem_data(cp.CLARABEL)
     opts = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "max_iter": 500}
     try:
-        raw = chain.solver.solve_via_data(data, False, False, opts)
+        with _solver_warnings("CLARABEL"):
+            raw = chain.solver.solve_via_data(data, False, False, opts)
     except Exception as err:
         raise SolverError("CLARABEL", f"failed: {err}") from err
     for inv in inverse:  # cvxpy's Clarabel inverter reads the options it was called with
@@ -144,16 +217,19 @@ def _solve_qp(problem, w, solver, gap_tol):
     N = T * n
     t_build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    kw = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 400000, "polishing": True} \
-        if solver == "osqp" else {}
+    kw = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 400000, "polishing": True,
+          "raise_error": False} if solver == "osqp" else {}
     try:
-        sol = qpsolvers.solve_problem(qpsolvers.Problem(P, np.zeros(N), G, h, A, beq, lb, ub),
-                                      solver=solver, **kw)
+        with _solver_warnings(solver) as caught:
+            sol = qpsolvers.solve_problem(
+                qpsolvers.Problem(P, np.zeros(N), G, h, A, beq, lb, ub), solver=solver, **kw)
     except Exception as err:
         raise SolverError(solver, f"qpsolvers: {err}") from err
     t_solve = time.perf_counter() - t1
     if not sol.found or sol.x is None:
-        raise NotOptimalError(solver, "no solution found (infeasible or not converged)")
+        if _reports_infeasible(sol.extras, *(c.message for c in caught)):
+            raise _infeasible(problem, solver)
+        raise NotOptimalError(solver, "no solution found (not converged)")
     x = sol.x
 
     def multiplier(v, size):

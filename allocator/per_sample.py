@@ -11,7 +11,7 @@ from .metrics import mutation, peak_force
 from .problem import AllocationProblem
 from .result import Allocation, Certificate, Status
 from .settings import Settings
-from .step import StepAllocator
+from .step import SAMPLE_BACKENDS, StepAllocator
 from .verification import verify
 
 __all__ = ["least_norm_allocation", "step_allocation"]
@@ -27,10 +27,17 @@ def least_norm_allocation(problem: AllocationProblem, settings: Settings) -> All
     F = problem.least_norm
     elapsed = time.perf_counter() - t0
     verify(problem, F, "svd", settings.gap_tol)
-    obj = float(np.sqrt((F**2).sum(axis=1)).max())
+    obj = float(_row_norms(F).max())
     return Allocation(F, "least_norm", "svd", Status.OPTIMAL, 0.0, "step", obj,
                       Certificate(obj, obj, 0.0, "closed form J^+ b"), elapsed, 0.0,
                       {"note": "Moore-Penrose: the unique minimiser of |tau_t|_2"})
+
+
+def _row_norms(F: np.ndarray) -> np.ndarray:
+    """Euclidean norm of every row, scaled so that no square overflows."""
+    scale = np.abs(F).max(axis=1)
+    safe = np.where(scale > 0, scale, 1.0)
+    return scale * np.sqrt(((F / safe[:, None]) ** 2).sum(axis=1))
 
 
 def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
@@ -41,6 +48,9 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
     the result's gap is the worst sample's.
     """
     solver = solver or "daqp"
+    if solver not in SAMPLE_BACKENDS:
+        raise InvalidProblemError("solver", f"unknown step-horizon solver {solver!r}; one of "
+                                  f"{', '.join(SAMPLE_BACKENDS)}")
     T, _, n = problem.J.shape
     mm = problem.max_mutation
     if mm is not None and not np.all(mm == mm[0]):
@@ -76,5 +86,9 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
 
 def _explain_infeasible(problem, t, err) -> InfeasibleError:
     problem.check_bounds()  # raises with the first infeasible sample if the bounds alone fail
-    return InfeasibleError(f"sample {t}: infeasible given the forces chosen at sample {t - 1} "
-                           f"and the mutation bound ({err})", sample=t)
+    if t == 0:
+        return InfeasibleError(str(err), sample=0, violation=err.violation)
+    return InfeasibleError(f"sample {t + 1}: no force satisfies the dynamics, the bounds and "
+                           f"the per-leg mutation bound after the forces chosen at sample {t} "
+                           f"(the step horizon does not look ahead; the trajectory horizon "
+                           f"may find forces)", sample=t)

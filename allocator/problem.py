@@ -21,17 +21,28 @@ from .errors import InfeasibleError, InvalidProblemError
 __all__ = ["AllocationProblem", "null_space_split"]
 
 
-def _as_finite(name: str, value, shape_desc: str, ndim: int) -> np.ndarray:
+def _real(name: str, value) -> np.ndarray:
+    """``value`` as a float array; raises unless it holds real numbers (integers or floats)."""
     try:
-        arr = np.asarray(value, dtype=float)
+        arr = np.asarray(value)
     except (TypeError, ValueError) as err:
-        raise InvalidProblemError(name, f"not numeric ({err})") from err
+        raise InvalidProblemError(name, f"not a numeric array ({err})") from err
+    if arr.dtype.kind == "c":
+        raise InvalidProblemError(name, "complex values; expected real numbers")
+    if arr.dtype.kind not in "iuf":
+        raise InvalidProblemError(name, f"expected real numbers, got values of dtype "
+                                  f"{arr.dtype} ({arr.dtype.kind!r})")
+    return arr.astype(float, copy=False)
+
+
+def _as_finite(name: str, value, shape_desc: str, ndim: int) -> np.ndarray:
+    arr = _real(name, value)
     if arr.ndim != ndim:
         raise InvalidProblemError(name, f"expected shape {shape_desc}, got {arr.shape}")
     bad = ~np.isfinite(arr)
     if bad.any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise InvalidProblemError(name, f"NaN or inf at index {where}")
+        raise InvalidProblemError(name, f"NaN or inf at sample {where[0] + 1} (index {where})")
     return arr
 
 
@@ -39,7 +50,7 @@ def _leg_vector(name: str, value, T: int, n: int, allow_inf: bool) -> np.ndarray
     """Normalise a per-leg quantity to ``(T, n)`` (accepts scalar, ``(n,)`` or ``(T, n)``)."""
     if value is None:
         return None
-    arr = np.asarray(value, dtype=float)
+    arr = _real(name, value)
     if np.isnan(arr).any():
         raise InvalidProblemError(name, "contains NaN")
     if not allow_inf and not np.isfinite(arr).all():
@@ -52,6 +63,21 @@ def _leg_vector(name: str, value, T: int, n: int, allow_inf: bool) -> np.ndarray
     if arr.shape != (T, n):
         raise InvalidProblemError(name, f"expected scalar, ({n},) or ({T}, {n}), got {arr.shape}")
     return np.ascontiguousarray(arr)
+
+
+def _check_rank(J: np.ndarray, rank_tol: float = 1e-10) -> None:
+    """Raise unless every ``J_t`` has rank 6 (relative tolerance ``rank_tol``)."""
+    s = np.linalg.svd(J, compute_uv=False)
+    zero = np.flatnonzero(s[:, 0] == 0)
+    if zero.size:
+        raise InvalidProblemError("J", f"all zero at sample {int(zero[0]) + 1}: no leg acts "
+                                  f"on the platform")
+    rel = s[:, -1] / s[:, 0]
+    bad = np.flatnonzero(rel < rank_tol)
+    if bad.size:
+        t = int(bad[0])
+        raise InvalidProblemError("J", f"rank below 6 at sample {t + 1} (sigma_min/sigma_max "
+                                  f"= {rel[t]:.3g}): the legs cannot supply every wrench")
 
 
 def null_space_split(J: np.ndarray, b: np.ndarray, rank_tol: float = 1e-10):
@@ -77,10 +103,11 @@ def null_space_split(J: np.ndarray, b: np.ndarray, rank_tol: float = 1e-10):
         If some ``J_t`` has rank below 6 (relative tolerance ``rank_tol``).
     """
     U, s, Vt = np.linalg.svd(J, full_matrices=True)
-    rel = s[:, -1] / s[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(s[:, 0] > 0, s[:, -1] / s[:, 0], 0.0)
     bad = np.flatnonzero(rel < rank_tol)
     if bad.size:
-        raise InvalidProblemError("J", f"rank deficient at sample {int(bad[0])} "
+        raise InvalidProblemError("J", f"rank deficient at sample {int(bad[0]) + 1} "
                                   f"(sigma_min/sigma_max = {rel[bad[0]]:.3g})")
     coeff = np.einsum("tij,ti->tj", U, b) / s
     C2 = np.einsum("tjk,tj->tk", Vt[:, :6, :], coeff)
@@ -107,9 +134,13 @@ class AllocationProblem:
 
     Notes
     -----
-    Validation raises :class:`~allocator.errors.InvalidProblemError` naming the argument;
-    bounds that are inconsistent with each other (``lower > upper``) are rejected here,
-    bounds that are inconsistent with the dynamics are detected by :meth:`check_bounds`.
+    Validation raises :class:`~allocator.errors.InvalidProblemError` naming the argument and,
+    where there is one, the sample (counted from 1: sample ``k`` is index ``k - 1``). Every
+    array must hold real numbers (integers or floats; complex values, strings and objects are
+    rejected), ``J`` and ``b`` must be finite, and every ``J_t`` must have rank 6 (an all-zero
+    or rank-deficient ``J_t`` cannot supply every wrench). Bounds that are inconsistent with
+    each other (``lower > upper``) are rejected here, bounds that are inconsistent with the
+    dynamics are detected by :meth:`check_bounds`.
     """
 
     J: np.ndarray
@@ -125,6 +156,7 @@ class AllocationProblem:
         if J.shape[1] != 6 or J.shape[2] < 6 or J.shape[0] < 1:
             raise InvalidProblemError("J", f"expected shape (T, 6, n) with n >= 6, got {J.shape}")
         T, _, n = J.shape
+        _check_rank(J)
         b = _as_finite("b", self.b, "(T, 6)", 2)
         if b.shape != (T, 6):
             raise InvalidProblemError("b", f"expected shape ({T}, 6) to match J, got {b.shape}")
@@ -132,7 +164,7 @@ class AllocationProblem:
         upper = _leg_vector("upper", self.upper, T, n, allow_inf=True)
         if lower is not None and upper is not None and (lower > upper).any():
             t0, k0 = (int(i) for i in np.argwhere(lower > upper)[0])
-            raise InvalidProblemError("lower", f"lower > upper at sample {t0}, leg {k0}")
+            raise InvalidProblemError("lower", f"lower > upper at sample {t0 + 1}, leg {k0 + 1}")
         if lower is not None and np.isposinf(lower).any():
             raise InvalidProblemError("lower", "contains +inf")
         if upper is not None and np.isneginf(upper).any():
@@ -241,6 +273,6 @@ class AllocationProblem:
         if bad.size:
             t0 = int(bad[0])
             raise InfeasibleError(
-                f"force bounds infeasible: first at sample {t0}, least violation "
+                f"force bounds infeasible: first at sample {t0 + 1}, least violation "
                 f"{viol[t0]:.6g} N ({bad.size} infeasible samples)", sample=t0,
                 violation=float(viol[t0]))

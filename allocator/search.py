@@ -182,6 +182,10 @@ def _grid(dw: float, w_max: float) -> list[float]:
     return [k * dw for k in range(count)]
 
 
+MAX_GRID = 1_000_000
+"""Largest number of grid points ``w_max / dw + 1`` of a search."""
+
+
 def _check_args(max_mutation: float, dw: float, w_max: float) -> None:
     if not (math.isfinite(max_mutation) and max_mutation > 0):
         raise InvalidProblemError("max_mutation", f"must be finite and > 0, got {max_mutation}")
@@ -189,6 +193,10 @@ def _check_args(max_mutation: float, dw: float, w_max: float) -> None:
         raise InvalidProblemError("dw", f"must be finite and > 0, got {dw}")
     if not (math.isfinite(w_max) and w_max >= 0):
         raise InvalidProblemError("w_max", f"must be finite and >= 0, got {w_max}")
+    points = w_max / dw + 1
+    if points > MAX_GRID:
+        raise InvalidProblemError("dw", f"w_max / dw + 1 = {points:.4g} grid points exceed "
+                                  f"{MAX_GRID:,}; take a larger step")
 
 
 def _progress(items: list, progress: bool | None):
@@ -274,7 +282,8 @@ def search_penalty_weight(
     WeightSearchError
         If no ``w`` in ``[0, w_max]`` on the grid gives ``U <= K``.
     InvalidProblemError
-        On a non-positive ``K`` or ``dw``, a negative ``w_max`` or an unknown optimizer.
+        On a non-positive ``K`` or ``dw``, a negative ``w_max``, more than :data:`MAX_GRID`
+        grid points or an unknown optimizer.
     """
     max_mutation, dw, w_max = float(max_mutation), float(dw), float(w_max)
     _check_args(max_mutation, dw, w_max)

@@ -17,6 +17,7 @@ import numpy as np
 
 from .errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
 from .formulations.sample import BIG, SampleLP
+from .problem import _real
 
 __all__ = ["StepAllocator", "StepResult", "SAMPLE_BACKENDS"]
 
@@ -130,13 +131,13 @@ class StepAllocator:
 
         ``lower``/``upper`` override the bounds for this sample only ((n,) [N]).
         """
-        J_t = np.asarray(J_t, dtype=float)
-        b_t = np.asarray(b_t, dtype=float)
+        J_t = _real("J_t", J_t)
+        b_t = _real("b_t", b_t)
         if J_t.shape != (6, self.n) or b_t.shape != (6,):
             raise InvalidProblemError("J_t", f"expected (6, {self.n}) and b_t (6,), got "
                                       f"{J_t.shape} and {b_t.shape}")
         if not (np.isfinite(J_t).all() and np.isfinite(b_t).all()):
-            raise InvalidProblemError("J_t", f"NaN or inf in sample {self.samples}")
+            raise InvalidProblemError("J_t", f"NaN or inf in sample {self.samples + 1}")
         lo = self._lower if lower is None else np.asarray(lower, float) / self.scale
         hi = self._upper if upper is None else np.asarray(upper, float) / self.scale
         lp = self._lp
@@ -151,7 +152,7 @@ class StepAllocator:
         res = float(np.abs(J_t @ tau - b_t / self.scale).max())
         if gap > self.tol or stat > self.tol or res > self.tol * max(1.0, np.abs(b_t).max()
                                                                      / self.scale):
-            raise NotOptimalError(self.backend, f"sample {self.samples}: gap {gap:.2e}, "
+            raise NotOptimalError(self.backend, f"sample {self.samples + 1}: gap {gap:.2e}, "
                                   f"stationarity {stat:.2e}, residual {res:.2e} exceed "
                                   f"tolerance {self.tol:g}")
         self._prev = tau.copy()
@@ -163,8 +164,8 @@ class StepAllocator:
     def _infeasible(self, detail: str):
         what = "bounds and the mutation bound" if self._prev is not None and self._mm is not None \
             else "bounds"
-        return InfeasibleError(f"sample {self.samples}: no force satisfies the dynamics and the "
-                               f"{what} ({detail})", sample=self.samples)
+        return InfeasibleError(f"sample {self.samples + 1}: no force satisfies the dynamics and "
+                               f"the {what} ({detail})", sample=self.samples)
 
     def _solve(self, lp: SampleLP):
         if self.backend == "daqp":
@@ -240,7 +241,7 @@ class StepAllocator:
         if res.status == 2:
             raise self._infeasible("HiGHS: infeasible")
         if res.status != 0:
-            raise SolverError("highs", f"sample {self.samples}: {res.message}", res.status)
+            raise SolverError("highs", f"sample {self.samples + 1}: {res.message}", res.status)
         # scipy's marginals are d(obj)/d(rhs): <= 0 for active <= rows
         lam_z, lam_r = self._lam_from_ub(lp, -res.eqlin.marginals, -res.ineqlin.marginals,
                                          res.lower.marginals, -res.upper.marginals, up, dn)
@@ -268,7 +269,7 @@ class StepAllocator:
         if "PrimalInfeasible" in name:
             raise self._infeasible("Clarabel: primal infeasible")
         if not name.endswith("Solved") or "Almost" in name:
-            raise SolverError("clarabel", f"sample {self.samples}: status {name}", name)
+            raise SolverError("clarabel", f"sample {self.samples + 1}: status {name}", name)
         y = np.asarray(sol.z)
         ny = A_ub.shape[0]
         yz_hi = np.zeros(nz)

@@ -29,7 +29,7 @@ def verify(problem: AllocationProblem, forces: np.ndarray, solver: str, tol: flo
     scale = max(float(np.abs(problem.b).max()), 1.0)
     if r.max() > tol * scale:
         t = int(np.argmax(r))
-        raise NotOptimalError(solver, f"dynamics residual {r.max():.3g} at sample {t} exceeds "
+        raise NotOptimalError(solver, f"dynamics residual {r.max():.3g} at sample {t + 1} exceeds "
                               f"{tol:g} relative")
     fs = problem.force_scale
     bv = problem.bound_violation(forces)

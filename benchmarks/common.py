@@ -13,6 +13,7 @@ import os
 import platform
 import resource
 import sys
+import threading
 import time
 from collections.abc import Callable
 from importlib import metadata
@@ -24,6 +25,10 @@ __all__ = [
     "OUT_ROOT",
     "Progress",
     "Reporter",
+    "StageBar",
+    "StageLines",
+    "stage_display",
+    "usable_terminal",
     "default_out_dir",
     "json_default",
     "load_problem",
@@ -40,7 +45,8 @@ OUT_ROOT = "mcpm-bench"
 
 Progress = bool | Callable[[str], None] | None
 """A progress argument: ``True`` for timestamped lines on stderr, a callable that receives each
-stage's message, or ``False``/``None`` for silence."""
+stage's message (see :class:`Reporter` for the optional methods it may have), or
+``False``/``None`` for silence."""
 
 _PACKAGES = ("numpy", "scipy", "daqp", "clarabel", "highspy", "matplotlib", "mcpm-alloc")
 
@@ -191,31 +197,274 @@ def machine_markdown(m: dict) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- progress
+def _clock(seconds: float) -> str:
+    """``"1:02:03"`` or ``"2:03"`` for a duration [s]."""
+    seconds = max(int(seconds), 0)
+    h, rest = divmod(seconds, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+class _StageCounter:
+    """Stages started, finished and planned, with the ETA they imply."""
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+        self.total: int | None = None
+        self.finished = 0
+        self.started = False
+        self.message = ""
+        self.stage_t0 = self.t0
+
+    def start(self, msg: str) -> None:
+        """A stage starts; the one before it (if any) has finished."""
+        if self.started:
+            self.finished += 1
+        self.started = True
+        self.message = msg
+        self.stage_t0 = time.perf_counter()
+
+    def skip(self, n: int) -> None:
+        """``n`` planned stages will not run."""
+        if self.total is not None:
+            self.total = max(self.total - n, self.finished + int(self.started))
+
+    def eta(self) -> float | None:
+        """Seconds left at the mean pace of the finished stages, if known."""
+        if self.total is None or not self.finished:
+            return None
+        elapsed = time.perf_counter() - self.t0
+        return elapsed / self.finished * max(self.total - self.finished, 0)
+
+    def position(self) -> str:
+        """``"3/57"`` (the running stage and the total) or ``"3"``."""
+        k = self.finished + int(self.started)
+        return f"{k}/{self.total}" if self.total is not None else f"{k}"
+
+
+class StageLines:
+    """Timestamped progress lines (for logs and terminals without a usable size).
+
+    One line per stage: wall clock, elapsed time, stage number and total, the message and the
+    ETA; while a stage runs longer than ``heartbeat`` seconds, a line every ``heartbeat``
+    seconds says it is still running.
+
+    Parameters
+    ----------
+    stream : text stream, optional
+        Default ``sys.stderr`` (at construction).
+    heartbeat : float [s]
+        Interval of the still-running lines (``0``: none).
+    """
+
+    def __init__(self, stream=None, heartbeat: float = 30.0):
+        self.stream = stream or sys.stderr
+        self.heartbeat = heartbeat
+        self.count = _StageCounter()
+        self._stop = threading.Event()
+        self._thread = None
+
+    def _print(self, text: str) -> None:
+        stamp = time.strftime("%H:%M:%S")
+        elapsed = _clock(time.perf_counter() - self.count.t0)
+        print(f"[{stamp} +{elapsed}] {text}", file=self.stream, flush=True)
+
+    def set_total(self, n: int) -> None:
+        self.count.total = int(n)
+
+    def skip(self, n: int) -> None:
+        self.count.skip(n)
+
+    def __call__(self, msg: str) -> None:
+        self.count.start(msg)
+        eta = self.count.eta()
+        self._print(f"{self.count.position()} {msg}"
+                    + (f" (ETA {_clock(eta)})" if eta is not None else ""))
+        if self.heartbeat > 0 and self._thread is None:
+            self._thread = threading.Thread(target=self._beat, daemon=True)
+            self._thread.start()
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self.heartbeat):
+            running = time.perf_counter() - self.count.stage_t0
+            if running >= self.heartbeat:
+                self._print(f"{self.count.position()} still running: {self.count.message} "
+                            f"({_clock(running)})")
+
+    def done(self, msg: str) -> None:
+        self.close()
+        self._print(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+            self._thread = None
+
+
+class StageBar:
+    """A tqdm bar over the stages of a run, with the total and an ETA, redrawn every
+    ``interval`` seconds (the elapsed time and the running stage's time advance while a long
+    stage runs). The bar appears at the first stage or once the total is known.
+
+    Parameters
+    ----------
+    desc : str
+        Label of the bar.
+    stream : text stream, optional
+        Default ``sys.stderr`` (at construction).
+    interval : float [s]
+        Redraw interval of the background refresh.
+    """
+
+    def __init__(self, desc: str, stream=None, interval: float = 1.0):
+        import tqdm  # noqa: F401 - fail here, not at the first stage, if tqdm is missing
+
+        self.desc = desc
+        self.stream = stream or sys.stderr
+        self.count = _StageCounter()
+        self.bar = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._refresh, args=(interval,), daemon=True)
+        self._thread.start()
+
+    def _ensure_bar(self):
+        if self.bar is None:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(desc=self.desc, total=self.count.total, unit="stage",
+                            file=self.stream, leave=True, dynamic_ncols=True, mininterval=0.0)
+        return self.bar
+
+    def set_total(self, n: int) -> None:
+        with self._lock:
+            self.count.total = int(n)
+            self._ensure_bar().total = int(n)
+            self.bar.refresh()
+
+    def skip(self, n: int) -> None:
+        with self._lock:
+            self.count.skip(n)
+            self._ensure_bar().total = self.count.total
+            self.bar.refresh()
+
+    def __call__(self, msg: str) -> None:
+        with self._lock:
+            previous = self.count.finished
+            self.count.start(msg)
+            self._ensure_bar().update(self.count.finished - previous)
+            self._postfix()
+
+    def _postfix(self) -> None:
+        running = time.perf_counter() - self.count.stage_t0
+        self.bar.set_postfix_str(f"{self.count.message[:60]} ({_clock(running)})",
+                                 refresh=True)
+
+    def _refresh(self, interval: float) -> None:
+        while not self._stop.wait(interval):
+            with self._lock:
+                if self.bar is not None and self.count.started:
+                    self._postfix()
+
+    def done(self, msg: str) -> None:
+        with self._lock:
+            if self.bar is not None and self.count.started:
+                self.bar.update(1)
+        self.close()
+        print(msg, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(2.0)
+        with self._lock:
+            if self.bar is not None:
+                self.bar.close()
+
+
+def usable_terminal(stream) -> bool:
+    """Whether ``stream`` is a terminal with a size a progress bar can use (not 0 x 0)."""
+    try:
+        if not stream.isatty():
+            return False
+        size = os.get_terminal_size(stream.fileno())
+    except (AttributeError, OSError, ValueError):
+        return False
+    return size.columns >= 20 and size.lines >= 1
+
+
+def stage_display(desc: str, stream=None):
+    """The progress display of a run on ``stream`` (default ``sys.stderr``): a
+    :class:`StageBar` on a usable terminal, otherwise :class:`StageLines`."""
+    stream = stream or sys.stderr
+    if usable_terminal(stream):
+        try:
+            return StageBar(desc, stream)
+        except ImportError:
+            pass
+    return StageLines(stream)
+
+
 class Reporter:
-    """Stage messages of a benchmark run.
+    """Stage messages of a benchmark run; a context manager that closes its display.
 
     Parameters
     ----------
     progress : bool, callable or None
-        ``True``: one timestamped line per stage on stderr; a callable receives each message;
-        ``False`` or ``None``: silent.
+        ``True``: :class:`StageLines` on stderr; a callable receives each stage's message
+        (and the final one); ``False`` or ``None``: silent. A callable that also has
+        ``set_total(n)``, ``skip(n)``, ``done(msg)`` or ``close()`` (:class:`StageBar`,
+        :class:`StageLines`) is told the number of stages, the stages that will not run and
+        the end of the run.
+    total : int, optional
+        Number of stages the run will report.
     """
 
-    def __init__(self, progress: Progress):
+    def __init__(self, progress: Progress, total: int | None = None):
         self.t0 = time.perf_counter()
         if callable(progress):
-            self._func = progress
+            self._display = progress
         elif progress:
-            self._func = self._line
+            self._display = StageLines()
         else:
-            self._func = None
+            self._display = None
+        if total is not None:
+            self._send("set_total", total)
 
-    def _line(self, msg: str) -> None:
-        print(f"[{self.elapsed():7.1f} s] {msg}", file=sys.stderr, flush=True)
+    def _send(self, name: str, *args) -> bool:
+        """Call the display's method ``name`` if it has one; whether it had."""
+        func = getattr(self._display, name, None)
+        if func is None:
+            return False
+        func(*args)
+        return True
 
     def __call__(self, msg: str) -> None:
-        if self._func is not None:
-            self._func(msg)
+        """A stage starts (the one before it has finished)."""
+        if self._display is not None:
+            self._display(msg)
+
+    def skip(self, n: int = 1) -> None:
+        """``n`` of the planned stages will not run."""
+        self._send("skip", n)
+
+    def done(self, msg: str) -> None:
+        """The run has finished: the last message."""
+        if self._display is not None and not self._send("done", msg):
+            self._display(msg)
+        self._display = None
+
+    def close(self) -> None:
+        """Stop the display (idempotent; :meth:`done` closes it too)."""
+        self._send("close")
+        self._display = None
+
+    def __enter__(self) -> Reporter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def elapsed(self) -> float:
         """Seconds since the reporter was made."""

@@ -141,16 +141,16 @@ def run_coupling_benchmark(out_dir=None, lengths: Sequence[int] = LENGTHS,
     dict
         ``machine``, ``cases`` (one :func:`coupling_case` row per length) and ``wall_time_s``.
     """
-    rep = Reporter(progress)
     out = prepare_out_dir(out_dir, "coupling")
     t0 = time.perf_counter()
     cases = []
-    for T in lengths:
-        rep(f"coupling T = {T:,}")
-        cases.append(coupling_case(T, clarabel=clarabel))
-    summary = {"machine": machine_info(), "cases": cases,
-               "wall_time_s": time.perf_counter() - t0}
-    (out / "coupling.md").write_text(_md(summary))
-    (out / "coupling.json").write_text(json.dumps(summary, indent=1, default=json_default))
-    rep(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
+    with Reporter(progress, total=len(lengths)) as rep:
+        for T in lengths:
+            rep(f"coupling T = {T:,}")
+            cases.append(coupling_case(T, clarabel=clarabel))
+        summary = {"machine": machine_info(), "cases": cases,
+                   "wall_time_s": time.perf_counter() - t0}
+        (out / "coupling.md").write_text(_md(summary))
+        (out / "coupling.json").write_text(json.dumps(summary, indent=1, default=json_default))
+        rep.done(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
     return summary

@@ -145,21 +145,23 @@ def run_robustness_benchmark(out_dir=None, cases: Sequence[Case] = DEFAULT_CASES
     dict
         ``machine``, ``cases`` (one :func:`run_case` row per case) and ``wall_time_s``.
     """
-    rep = Reporter(progress)
     out = prepare_out_dir(out_dir, "robustness")
     t0 = time.perf_counter()
     problems: dict = {}
     rows = []
-    for i, case in enumerate(cases):
-        rep(f"robustness {i + 1}/{len(cases)}: {case.label}")
-        key = (case.layout, case.T)
-        if key not in problems:
-            problems[key] = load_problem(case.layout, case.T)
-        rows.append(run_case(case, problems[key]))
-    summary = {"machine": machine_info(), "cases": rows,
-               "wall_time_s": time.perf_counter() - t0}
-    (out / "robustness.md").write_text(_md(summary))
-    (out / "robustness.json").write_text(json.dumps(summary, indent=1, default=json_default))
-    ok = sum(r["status"] == "certified" for r in rows)
-    rep(f"done in {summary['wall_time_s']:.1f} s: {ok}/{len(rows)} certified; results in {out}")
+    with Reporter(progress, total=len(cases)) as rep:
+        for i, case in enumerate(cases):
+            rep(f"robustness {i + 1}/{len(cases)}: {case.label}")
+            key = (case.layout, case.T)
+            if key not in problems:
+                problems[key] = load_problem(case.layout, case.T)
+            rows.append(run_case(case, problems[key]))
+        summary = {"machine": machine_info(), "cases": rows,
+                   "wall_time_s": time.perf_counter() - t0}
+        (out / "robustness.md").write_text(_md(summary))
+        (out / "robustness.json").write_text(json.dumps(summary, indent=1,
+                                                        default=json_default))
+        ok = sum(r["status"] == "certified" for r in rows)
+        rep.done(f"done in {summary['wall_time_s']:.1f} s: {ok}/{len(rows)} certified; results "
+                 f"in {out}")
     return summary

@@ -29,6 +29,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .model import MCPM, LegUnit, ModuleUnit, RigidBody, _inertia, _mass, _positive, _vec
+from .textfile import read_text
 
 __all__ = ["load_config", "model_from_dict", "model_to_dict"]
 
@@ -139,7 +140,8 @@ def model_from_dict(data: dict, layout: tuple[int, int] | None = None) -> MCPM:
         moment_scale=_positive("checks.moment_scale", ck["moment_scale"])
         if "moment_scale" in ck else base.moment_scale,
     )
-    L = np.linalg.norm(model.module.b - model.module.a, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        L = np.linalg.norm(model.module.b - model.module.a, axis=1)
     for k, length in enumerate(L):
         if not leg.min_length <= length <= leg.max_length:
             raise ConfigError("module.b", f"leg {k + 1} has home length {length:.6g} m outside "
@@ -148,14 +150,17 @@ def model_from_dict(data: dict, layout: tuple[int, int] | None = None) -> MCPM:
 
 
 def load_config(path: str | Path | None, layout: tuple[int, int] | None = None) -> MCPM:
-    """Read a TOML model file (``None``: the paper's model) for an optional ``(M, N)``."""
+    """Read a TOML model file (``None``: the paper's model) for an optional ``(M, N)``.
+
+    The file is UTF-8 text, with or without a byte-order mark; an unreadable, binary or
+    undecodable file raises :class:`ConfigError` naming it.
+    """
     if path is None:
         return model_from_dict({}, layout)
     path = Path(path)
+    text = read_text(path, lambda why: ConfigError(str(path), why))
     try:
-        data = tomllib.loads(path.read_text())
-    except OSError as err:
-        raise ConfigError(str(path), f"cannot read: {err.strerror}") from err
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(str(path), f"malformed TOML: {err}") from err
     return model_from_dict(data, layout)

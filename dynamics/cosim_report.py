@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .textfile import write_text_atomic
 from .trajectory import POSE_COLUMNS, write_csv_atomic
 
 __all__ = ["write_cosim", "write_open_loop", "COSIM_FILES", "OPEN_LOOP_FILES"]
@@ -27,9 +28,7 @@ def _plt():
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=2) + "\n")
 
 
 def write_cosim(result, out_dir: str | os.PathLike, source: str = "",

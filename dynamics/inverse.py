@@ -34,6 +34,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .errors import NonFiniteError
 from .kinematics import LegKinematics, leg_frames, leg_kinematics
 from .trajectory import Trajectory
 
@@ -134,10 +135,23 @@ def leg_joint_forces(model, kin: LegKinematics) -> np.ndarray:
 def _chunk_b(model, traj, sl: slice, check: bool):
     sub = Trajectory(traj.t[sl], traj.q[sl], traj.qd[sl], traj.qdd[sl])
     kin = leg_kinematics(model, sub, check=check, sample_offset=sl.start)
-    Q = platform_bodies_wrench(model, kin)
-    e = leg_joint_forces(model, kin)
-    Q = Q + np.concatenate([e.sum(axis=1), np.cross(kin.r, e).sum(axis=1)], axis=-1)
+    with np.errstate(all="ignore"):  # overflow on absurd values is checked below
+        Q = platform_bodies_wrench(model, kin)
+        e = leg_joint_forces(model, kin)
+        Q = Q + np.concatenate([e.sum(axis=1), np.cross(kin.r, e).sum(axis=1)], axis=-1)
+    if check:
+        _check_wrench(Q, sl.start)
     return kin, -Q
+
+
+def _check_wrench(Q: np.ndarray, offset: int) -> None:
+    """Raise :class:`NonFiniteError` at the first sample whose wrench overflows."""
+    bad = ~np.isfinite(Q).all(axis=1)
+    if bad.any():
+        t = int(np.flatnonzero(bad)[0]) + offset
+        raise NonFiniteError(f"sample {t + 1}: the wrench b_t is not finite (a mass, an "
+                             f"inertia, gravity or a rate of the trajectory is too large)",
+                             sample=t)
 
 
 def inverse_dynamics(model, traj, check: bool = True, chunk: int = 4096,
@@ -149,8 +163,10 @@ def inverse_dynamics(model, traj, check: bool = True, chunk: int = 4096,
     model : dynamics.model.MCPM
     traj : dynamics.trajectory.Trajectory
     check : bool
-        Check leg strokes and the conditioning of ``J_t`` (see
-        :func:`dynamics.kinematics.leg_kinematics`); errors name the sample and the leg.
+        Check leg strokes, the conditioning of ``J_t`` (see
+        :func:`dynamics.kinematics.leg_kinematics`) and that ``b_t`` is finite
+        (:class:`~dynamics.errors.NonFiniteError`); errors name the sample (from 1) and the
+        leg.
     chunk : int
         Samples processed at a time (bounds the temporaries; results do not depend on it).
     keep_kinematics : bool, optional

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import PoseError, SingularityError
+from .errors import NonFiniteError, PoseError, SingularityError
 
 __all__ = [
     "rotation_matrix",
@@ -163,11 +163,23 @@ def leg_kinematics(model, traj, check: bool = True, sample_offset: int = 0) -> L
     traj : dynamics.trajectory.Trajectory
     check : bool
         Raise :class:`PoseError` on a degenerate leg or one outside the stroke
-        ``[model.module.leg.min_length, max_length]``, and :class:`SingularityError` when the
-        condition number of ``J_t`` exceeds ``model.max_condition``.
+        ``[model.module.leg.min_length, max_length]``, :class:`NonFiniteError` when a
+        velocity or acceleration overflows, and :class:`SingularityError` when the condition
+        number of ``J_t`` exceeds ``model.max_condition``. Messages count samples from 1.
     sample_offset : int
         Added to sample indices in error messages (when ``traj`` is a chunk of a longer one).
     """
+    with np.errstate(all="ignore"):  # overflow on absurd values is checked below
+        kin = _kinematics(model, traj)
+    if check:
+        leg = model.module.leg
+        _check_lengths(kin.L, leg.min_length, leg.max_length, model, sample_offset)
+        _check_finite(kin, sample_offset)
+        _check_conditioning(kin.J, model, sample_offset)
+    return kin
+
+
+def _kinematics(model, traj) -> LegKinematics:
     q, qd, qdd = traj.q, traj.qd, traj.qdd
     R = rotation_matrix(q[:, 3:])
     omega, alpha = angular_velocity(q[:, 3:], qd[:, 3:], qdd[:, 3:])
@@ -176,9 +188,6 @@ def leg_kinematics(model, traj, check: bool = True, sample_offset: int = 0) -> L
     r = np.einsum("tij,nj->tni", R, model.platform_joints)
     d = p[:, None, :] + r - base[None]
     L = np.linalg.norm(d, axis=-1)
-    leg = model.module.leg
-    if check:
-        _check_lengths(L, leg.min_length, leg.max_length, model, sample_offset)
     Lsafe = np.where(L > 0, L, 1.0)
     s = d / Lsafe[..., None]
     w = omega[:, None, :]
@@ -191,40 +200,69 @@ def leg_kinematics(model, traj, check: bool = True, sample_offset: int = 0) -> L
     w_leg = np.cross(s, sd)
     alpha_leg = np.cross(s, sdd)
     J = np.concatenate([s, np.cross(r, s)], axis=-1).transpose(0, 2, 1)
-    if check:
-        _check_conditioning(J, model, sample_offset)
     return LegKinematics(R, p, v, a, omega, alpha, r, base, L, Ld, Ldd, s, sd, sdd,
                          w_leg, alpha_leg, vb, ab, J)
 
 
 def _leg_name(model, k: int) -> str:
-    return model.leg_labels[k][1:] if k < model.n_legs else str(k)
+    return model.leg_labels[k] if k < model.n_legs else f"index {k}"
 
 
 def _check_lengths(L: np.ndarray, lo: float, hi: float, model, offset: int = 0) -> None:
     bad = (L < lo) | (L > hi) | ~np.isfinite(L)
     if bad.any():
         t, k = (int(i) for i in np.argwhere(bad)[0])
-        kind = "degenerate (zero length)" if L[t, k] <= 1e-12 else (
-            f"length {L[t, k]:.6g} m outside the stroke [{lo:g}, {hi:g}] m")
+        if not np.isfinite(L[t, k]):
+            kind = "length not finite (the pose is out of any reach: overflow)"
+        elif L[t, k] <= 1e-12:
+            kind = "degenerate (zero length)"
+        else:
+            kind = f"length {L[t, k]:.6g} m outside the stroke [{lo:g}, {hi:g}] m"
         t += offset
-        raise PoseError(f"sample {t}: leg {_leg_name(model, k)} (index {k}) {kind}",
-                        sample=t, leg=k)
+        raise PoseError(f"sample {t + 1}: leg {_leg_name(model, k)} {kind}", sample=t, leg=k)
+
+
+def _check_finite(kin: LegKinematics, offset: int = 0) -> None:
+    """Raise :class:`NonFiniteError` at the first sample whose rates overflow."""
+    T = kin.L.shape[0]
+    bad = np.zeros(T, dtype=bool)
+    for arr in (kin.omega, kin.alpha, kin.Ld, kin.Ldd, kin.sd, kin.sdd, kin.ab, kin.J):
+        bad |= ~np.isfinite(arr.reshape(T, -1)).all(axis=1)
+    if bad.any():
+        t = int(np.flatnonzero(bad)[0]) + offset
+        raise NonFiniteError(f"sample {t + 1}: the leg velocities or accelerations are not "
+                             f"finite (the trajectory's rates or accelerations are too large)",
+                             sample=t)
+
+
+def _condition_numbers(Js: np.ndarray) -> np.ndarray:
+    """2-norm condition number of every ``(6, n)`` matrix (``inf`` when singular or not
+    finite)."""
+    cond = np.full(Js.shape[0], np.inf)
+    ok = np.isfinite(Js).all(axis=(1, 2))
+    if ok.any():
+        sv = np.linalg.svd(Js[ok], compute_uv=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond[ok] = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
+    return cond
 
 
 def _check_conditioning(J: np.ndarray, model, offset: int = 0) -> None:
-    Js = J.copy()
-    Js[:, 3:, :] /= model.moment_scale
-    sv = np.linalg.svd(Js, compute_uv=False)
-    with np.errstate(divide="ignore"):
-        cond = np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
+    with np.errstate(over="ignore"):
+        Js = J.copy()
+        Js[:, 3:, :] /= model.moment_scale
+    cond = _condition_numbers(Js)
     bad = np.flatnonzero(cond > model.max_condition)
     if bad.size:
         t = int(bad[0])
-        # the leg contributing most to the weakest wrench direction is the one to blame
-        _, _, Vt = np.linalg.svd(Js[t])
-        k = int(np.argmax(np.abs(Vt[5])))
+        blame = ""
+        if np.isfinite(Js[t]).all():
+            # the leg contributing most to the weakest wrench direction is the one to blame
+            _, _, Vt = np.linalg.svd(Js[t])
+            k = int(np.argmax(np.abs(Vt[5])))
+            blame = f"; leg {_leg_name(model, k)} contributes most to the weakest direction"
+        else:
+            k = None
         raise SingularityError(
-            f"sample {t + offset}: J_t is singular or badly conditioned (condition number "
-            f"{cond[t]:.3g} > {model.max_condition:g}); leg {_leg_name(model, k)} (index {k}) "
-            f"contributes most to the weakest direction", sample=t + offset, leg=k)
+            f"sample {t + offset + 1}: J_t is singular or badly conditioned (condition number "
+            f"{cond[t]:.3g} > {model.max_condition:g}){blame}", sample=t + offset, leg=k)

@@ -7,7 +7,8 @@ Frames and conventions (``docs/conventions.md``, SI units, z up):
 * ``{P}`` integrated moving platform frame at its centre ``P``; home pose
   ``P = (0, 0, 0.7776)``, no rotation.
 * Pose ``q = (x, y, z, phi_x, phi_y, phi_z)``, ``R = Rz(phi_z) Ry(phi_y) Rx(phi_x)``.
-* Forces are ordered module row-major (11, 12, ..., 1N, 21, ...), legs k = 1..6 within.
+* Forces are ordered module row-major (11, 12, ..., 1N, 21, ...), legs k = 1..6 within;
+  module names are ``ij`` up to 9 x 9 and ``i.j`` when a dimension is 10 or more.
 
 Everything above the legs (load, integrated platform, module platforms) is one rigid body;
 its parts are kept separate here (:attr:`MCPM.bodies`) so that the model can be exported.
@@ -30,6 +31,7 @@ __all__ = [
     "paper_model",
     "plate_platform",
     "parse_layout",
+    "parse_module",
 ]
 
 # ------------------------------------------ paper data (docs/conventions.md, default model)
@@ -76,9 +78,9 @@ def _inertia(key: str, value) -> np.ndarray:
     ev = np.linalg.eigvalsh(arr)
     if ev.min() < 0:
         raise ConfigError(key, f"must be positive semidefinite (eigenvalues {ev})")
-    # triangle inequality of principal moments (physical realisability)
+    # triangle inequality of principal moments (physical realisability), halved: no overflow
     tol = 1e-9 * max(ev.max(), 1e-300)
-    if ev[0] + ev[1] < ev[2] - tol:
+    if ev[0] / 2 + ev[1] / 2 < (ev[2] - tol) / 2:
         raise ConfigError(key, f"principal moments {ev} violate the triangle inequality")
     return arr
 
@@ -200,7 +202,8 @@ class ModuleUnit:
             object.__setattr__(self, key, arr)
         object.__setattr__(self, "platform_center",
                            _vec("module.platform_center", self.platform_center))
-        L = np.linalg.norm(self.b - self.a, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            L = np.linalg.norm(self.b - self.a, axis=1)
         if (L <= 0).any():
             raise ConfigError("module.b", "a leg has zero length at home")
 
@@ -239,6 +242,25 @@ def parse_layout(text: str) -> tuple[int, int]:
     if m < 1 or n < 1:
         raise ConfigError("layout", f"rows and columns must be >= 1, got {text!r}")
     return m, n
+
+
+def parse_module(text: str) -> tuple[int, int]:
+    """Parse a module name into ``(i, j)`` (1-based row and column).
+
+    Accepts the two digits of :meth:`MCPM.module_label` on small layouts (``"12"``) and a row
+    and a column separated by a dot or a comma on any layout (``"1.10"``, ``"1,10"``).
+    """
+    raw = str(text).strip()
+    parts = raw.replace(",", ".").split(".")
+    if len(parts) == 1 and len(raw) == 2 and raw.isdigit():
+        parts = [raw[0], raw[1]]
+    if len(parts) != 2 or not all(p.strip().isascii() and p.strip().isdigit() for p in parts):
+        raise ConfigError("module", f"expected a row and a column such as 12 or 1.10, got "
+                          f"{text!r}")
+    i, j = (int(p) for p in parts)
+    if i < 1 or j < 1:
+        raise ConfigError("module", f"rows and columns count from 1, got {text!r}")
+    return i, j
 
 
 @dataclass(frozen=True)
@@ -319,10 +341,21 @@ class MCPM:
                         (i - (self.rows + 1) / 2) * self.pitch, 0.0])
         return np.array(out)
 
+    def module_label(self, i: int, j: int) -> str:
+        """Name of module ``(i, j)``: ``"12"`` on layouts up to 9 x 9, ``"1.10"`` (row, dot,
+        column) when a dimension is 10 or more, so that every name is unambiguous."""
+        return f"{i}.{j}" if self.rows >= 10 or self.cols >= 10 else f"{i}{j}"
+
+    @property
+    def module_labels(self) -> list[str]:
+        """:meth:`module_label` of every module, in force order."""
+        return [self.module_label(i, j) for i, j in self.module_indices]
+
     @property
     def leg_labels(self) -> list[str]:
-        """Force-file column names ``f11_1 ... fMN_6``."""
-        return [f"f{i}{j}_{k}" for i, j in self.module_indices for k in range(1, 7)]
+        """Force-file column names in force order: ``f<module>_<k>``, ``f11_1 ... fMN_6`` up to
+        9 x 9, ``f1.1_1 ... fM.N_6`` when a dimension is 10 or more (:meth:`module_label`)."""
+        return [f"f{m}_{k}" for m in self.module_labels for k in range(1, 7)]
 
     # ------------------------------------------------------------- geometry
     @property
@@ -353,7 +386,8 @@ class MCPM:
         out = [self.load, self.platform]
         for (i, j), origin in zip(self.module_indices, self.module_origins, strict=True):
             c = (origin + self.module.platform_center - self._home_p) @ R0
-            out.append(replace(self.module.platform, name=f"module_platform_{i}{j}", com=c))
+            out.append(replace(self.module.platform,
+                               name=f"module_platform_{self.module_label(i, j)}", com=c))
         return out
 
     def with_layout(self, rows: int, cols: int) -> MCPM:

@@ -12,10 +12,8 @@ cubic spline through the samples (not-a-knot ends).
 from __future__ import annotations
 
 import csv
-import io
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +22,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .errors import TrajectoryError
+from .textfile import data_lines, read_text, write_text_atomic
 
 __all__ = [
     "Trajectory",
@@ -38,6 +37,18 @@ __all__ = [
 POSE_COLUMNS = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
 _D1 = tuple("d" + c for c in POSE_COLUMNS)
 _D2 = tuple("dd" + c for c in POSE_COLUMNS)
+
+
+def _real(name: str, value) -> np.ndarray:
+    """``value`` as a float array; raises :class:`TrajectoryError` unless it holds real
+    numbers (complex values, strings and objects are not cast)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as err:
+        raise TrajectoryError(f"{name} is not a numeric array ({err})") from err
+    if arr.dtype.kind not in "iuf":
+        raise TrajectoryError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    return arr.astype(float, copy=False)
 
 
 def _check_finite(name: str, arr: np.ndarray, columns: Sequence[str]) -> None:
@@ -65,7 +76,7 @@ class Trajectory:
     qdd: np.ndarray
 
     def __post_init__(self):
-        t = np.asarray(self.t, dtype=float).reshape(-1)
+        t = _real("t", self.t).reshape(-1)
         T = t.shape[0]
         if T < 1:
             raise TrajectoryError("trajectory has no samples")
@@ -75,7 +86,7 @@ class Trajectory:
             raise TrajectoryError("t must be strictly increasing", row=k + 2, column="t")
         arrs = {}
         for name, cols in (("q", POSE_COLUMNS), ("qd", _D1), ("qdd", _D2)):
-            a = np.asarray(getattr(self, name), dtype=float)
+            a = _real(name, getattr(self, name))
             if a.shape != (T, 6):
                 raise TrajectoryError(f"{name} must have shape ({T}, 6), got {a.shape}")
             _check_finite(name, a, cols)
@@ -91,9 +102,16 @@ class Trajectory:
         """Resample on ``n_samples`` uniform times over the same span (quintic Hermite
         through positions, rates and accelerations is overkill here: a cubic spline of each
         of ``q``, ``qd`` and ``qdd`` is used)."""
+        if isinstance(n_samples, bool) or not isinstance(n_samples, int | np.integer) \
+                or n_samples < 2:
+            raise TrajectoryError(f"resampling needs an integer number of samples >= 2, got "
+                                  f"{n_samples!r}")
+        if len(self) < 2:
+            raise TrajectoryError("a trajectory of one sample cannot be resampled")
         tn = np.linspace(self.t[0], self.t[-1], n_samples)
-        return Trajectory(tn, *(CubicSpline(self.t, a, axis=0)(tn)
-                                for a in (self.q, self.qd, self.qdd)))
+        with np.errstate(all="ignore"):
+            arrays = [CubicSpline(self.t, a, axis=0)(tn) for a in (self.q, self.qd, self.qdd)]
+        return Trajectory(tn, *arrays)
 
 
 def sinusoidal_trajectory(t, amplitude, omega, offset=None, phase=None) -> Trajectory:
@@ -130,61 +148,109 @@ def from_samples(t, q) -> Trajectory:
 
     Needs at least 4 samples.
     """
-    t = np.asarray(t, dtype=float)
-    q = np.asarray(q, dtype=float)
+    t = _real("t", t)
+    q = _real("q", q)
     if t.shape[0] < 4:
         raise TrajectoryError(f"at least 4 samples are needed to derive rates, got {t.shape[0]}")
     Trajectory(t, q, np.zeros_like(q), np.zeros_like(q))  # validates t and q, names the row
-    spl = CubicSpline(t, q, axis=0, bc_type="not-a-knot")
-    return Trajectory(t, q, spl(t, 1), spl(t, 2))
+    return Trajectory(t, q, _spline_derivative(t, q, 1, _D1), _spline_derivative(t, q, 2, _D2))
 
 
 def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
     """Read a trajectory CSV (docs/conventions.md).
 
-    Errors name the row (1-based data row) and column.
+    The file is UTF-8 text, with or without a byte-order mark, with LF, CRLF or CR line ends;
+    blank lines at its end are ignored. Errors name the file, the data row (1-based, the
+    header excluded: row ``k`` is sample ``k``) and the column.
     """
     path = Path(path)
+    lines = data_lines(read_text(path, lambda why: TrajectoryError(why, path=path)))
+    if not lines or not lines[0].strip():
+        raise TrajectoryError("empty file", path=path)
     try:
-        text = path.read_text()
-    except OSError as err:
-        raise TrajectoryError(f"cannot read {path}: {err.strerror}") from err
-    rows = list(csv.reader(io.StringIO(text)))
-    rows = [r for r in rows if r and any(c.strip() for c in r)]
-    if not rows:
-        raise TrajectoryError(f"{path}: empty file")
+        rows = list(csv.reader(lines))
+    except csv.Error as err:
+        raise TrajectoryError(f"not a CSV file ({err})", path=path) from err
     header = [h.strip() for h in rows[0]]
+    extra = _check_header(path, header)
+    data = _parse_rows(path, rows[1:], header)
+    return _from_columns(path, data, extra)
+
+
+def _check_header(path: Path, header: list[str]) -> list[str]:
+    """The derivative columns after the pose columns; raises on any other header."""
     base = ["t", *POSE_COLUMNS]
     if header[:7] != base:
-        raise TrajectoryError(f"{path}: header must start with {','.join(base)}, got "
-                              f"{','.join(header)}", row=0)
+        raise TrajectoryError(f"header must start with {','.join(base)}, got "
+                              f"{','.join(header)}", path=path)
     extra = header[7:]
     if extra not in ([], list(_D1), list(_D1) + list(_D2)):
-        raise TrajectoryError(f"{path}: after the pose columns expect none, "
-                              f"{','.join(_D1)} or both derivative groups; got {','.join(extra)}",
-                              row=0)
-    data = np.empty((len(rows) - 1, len(header)))
-    for r, row in enumerate(rows[1:], start=1):
+        raise TrajectoryError(f"header: after the pose columns expect none, {','.join(_D1)} "
+                              f"or both derivative groups; got {','.join(extra)}", path=path)
+    return extra
+
+
+def _parse_rows(path: Path, rows: list[list[str]], header: list[str]) -> np.ndarray:
+    """The data rows as floats, ``(T, len(header))``; errors name the row and the column."""
+    data = np.empty((len(rows), len(header)))
+    for r, row in enumerate(rows, start=1):
+        if not any(c.strip() for c in row):
+            raise TrajectoryError("empty line inside the data", row=r, path=path)
         if len(row) != len(header):
-            raise TrajectoryError(f"{path}: expected {len(header)} fields, got {len(row)}", row=r)
+            raise TrajectoryError(f"expected {len(header)} fields, got {len(row)}", row=r,
+                                  path=path)
         for c, cell in enumerate(row):
             try:
                 data[r - 1, c] = float(cell)
             except ValueError as err:
-                raise TrajectoryError(f"{path}: not a number: {cell!r}", row=r,
-                                      column=header[c]) from err
-    _check_finite(f"{path}: value", data, header)
+                raise TrajectoryError(f"not a number: {cell!r}", row=r, column=header[c],
+                                      path=path) from err
+    bad = ~np.isfinite(data)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise TrajectoryError("value is NaN or inf", row=int(r) + 1, column=header[c],
+                              path=path)
+    return data
+
+
+def _from_columns(path: Path, data: np.ndarray, extra: list[str]) -> Trajectory:
+    """The trajectory of parsed columns; missing derivatives from a cubic spline."""
     t, q = data[:, 0], data[:, 1:7]
-    if not extra:
-        return from_samples(t, q)
-    qd = data[:, 7:13]
-    if len(extra) == 6:
-        qdd = CubicSpline(t, qd, axis=0)(t, 1) if t.shape[0] >= 4 else None
-        if qdd is None:
-            raise TrajectoryError(f"{path}: at least 4 samples needed to derive accelerations")
-    else:
-        qdd = data[:, 13:19]
-    return Trajectory(t, q, qd, qdd)
+    try:
+        if not extra:
+            return from_samples(t, q)
+        qd = data[:, 7:13]
+        if len(extra) == 6:
+            if t.shape[0] < 4:
+                raise TrajectoryError("at least 4 samples are needed to derive accelerations, "
+                                      f"got {t.shape[0]}")
+            qdd = _spline_derivative(t, qd, 1, _D2)
+        else:
+            qdd = data[:, 13:19]
+        return Trajectory(t, q, qd, qdd)
+    except TrajectoryError as err:
+        raise err.in_file(path) from err
+
+
+def _spline_derivative(t: np.ndarray, values: np.ndarray, order: int,
+                       columns: Sequence[str]) -> np.ndarray:
+    """Derivative ``order`` of the not-a-knot cubic spline through ``values`` at ``t``.
+
+    Raises :class:`TrajectoryError` naming the first row and column where it is not finite
+    (samples too close in time, or values too large).
+    """
+    with np.errstate(all="ignore"):
+        try:
+            d = CubicSpline(t, values, axis=0, bc_type="not-a-knot")(t, order)
+        except ValueError:
+            d = np.full_like(values, np.nan)
+    bad = ~np.isfinite(d)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise TrajectoryError("the derivative of the spline through the samples is not "
+                              "finite (samples too close in time, or values too large)",
+                              row=int(r) + 1, column=columns[c])
+    return d
 
 
 def write_trajectory_csv(traj: Trajectory, path: str | os.PathLike, derivatives: bool = True):
@@ -195,17 +261,14 @@ def write_trajectory_csv(traj: Trajectory, path: str | os.PathLike, derivatives:
 
 
 def write_csv_atomic(path: str | os.PathLike, header: Sequence[str], data: np.ndarray) -> None:
-    """Write a numeric CSV with ``repr``-exact floats, via a temporary file and rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(",".join(header) + "\n")
-            for row in data:
-                fh.write(",".join(repr(float(v)) if math.isfinite(v) else "nan" for v in row))
-                fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write a numeric CSV with ``repr``-exact floats, via a temporary file and rename.
+
+    The file gets the mode ``open()`` would give it (:func:`dynamics.textfile.write_text_atomic`).
+    """
+    def write(fh) -> None:
+        fh.write(",".join(header) + "\n")
+        for row in data:
+            fh.write(",".join(repr(float(v)) if math.isfinite(v) else "nan" for v in row))
+            fh.write("\n")
+
+    write_text_atomic(path, write)

@@ -13,17 +13,23 @@
   (:mod:`benchmarks.robustness`).
 
 Each suite writes into ``--out DIR``, by default ``./mcpm-bench/<suite>`` in the current
-directory. Progress goes to stderr: a tqdm bar on a terminal, otherwise one line per stage.
+directory. Progress goes to stderr: on a terminal a bar with the number of stages, the ETA and
+the running stage's time, redrawn every second; otherwise (not a terminal, or one of size
+0 x 0) a timestamped line per stage, and one every 30 s while a stage runs
+(:func:`benchmarks.common.stage_display`).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
+
+from .common import count, number
 
 __all__ = ["add_parser", "run", "run_growth", "run_coupling", "run_robustness"]
 
 _OUT_HELP = "output folder (default: ./mcpm-bench/{suite})"
+MIN_COUPLING_LENGTH = 2
+"""Shortest trajectory of ``bench coupling`` (a resampled trajectory has at least 2 samples)."""
 
 
 def _add_out(parser: argparse.ArgumentParser, suite: str) -> None:
@@ -47,7 +53,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "under a time budget. Writes PNG figures, results.md, results.csv, performance.md, "
         "growth.md, summary.json and findings.md.")
     _add_out(q, "paper")
-    q.add_argument("--seed", type=int, default=0, help="PSO seed (default 0)")
+    q.add_argument("--seed", type=count(0), default=0, help="PSO seed (default 0)")
     q.add_argument("--quick", action="store_true",
                    help="small subset for smoke tests: 1 x 2, w in {0, 500}, a small PSO")
     q.add_argument("--skip-growth", action="store_true", help="leave out the growth study")
@@ -60,7 +66,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "trajectory horizon) for T up to 100,000 and layouts up to 6 x 6, each case in a "
         "fresh process, every case measured. Writes growth_full.md and growth_full.json.")
     _add_out(g, "growth")
-    g.add_argument("--case-timeout", type=float, default=3600.0, metavar="S",
+    g.add_argument("--case-timeout", type=number(0.0, strict=True), default=3600.0, metavar="S",
                    help="timeout per case [s] (default 3600)")
     g.set_defaults(func=run_growth)
 
@@ -70,7 +76,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "stage-1 iterations (banded IPM and Clarabel) of the 2 x 2 whole-trajectory penalty "
         "allocation at each length. Writes coupling.md and coupling.json.")
     _add_out(c, "coupling")
-    c.add_argument("--lengths", type=int, nargs="+", metavar="T",
+    c.add_argument("--lengths", type=count(MIN_COUPLING_LENGTH), nargs="+", metavar="T",
                    help="trajectory lengths (default: 628 3000 10000)")
     c.set_defaults(func=run_coupling)
 
@@ -85,50 +91,41 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _progress(desc: str, total: int | None = None):
-    """The suite's progress argument: on a terminal a tqdm bar (one step per finished stage,
-    with an ETA when the number of stages is known), otherwise ``True`` (a timestamped line
-    per stage on stderr)."""
-    if not sys.stderr.isatty():
-        return True
+def _progress(desc: str):
+    """The suite's progress display on stderr (:func:`benchmarks.common.stage_display`)."""
+    from benchmarks.common import stage_display
+
+    return stage_display(desc)
+
+
+def _run_suite(args, desc: str, func):
+    """Run ``func(progress)`` with the display of ``desc``; always close the display."""
+    from .common import check_output_dir
+
+    check_output_dir(args.out)
+    display = _progress(desc)
     try:
-        from tqdm.auto import tqdm
-    except ImportError:
-        return True
-    bar = tqdm(desc=desc, total=total, unit="stage", file=sys.stderr, leave=True)
-    started = False
-
-    def cb(msg: str) -> None:
-        nonlocal started
-        if started:
-            bar.update(1)  # the stage before this message has finished
-        started = True
-        if msg.startswith("done"):
-            bar.close()
-            print(msg, file=sys.stderr)
-        else:
-            bar.set_postfix_str(msg[:70])
-
-    return cb
+        return func(display)
+    finally:
+        display.close()
 
 
 def run(args) -> int:
     """``mcpm bench paper``."""
     from benchmarks import paper
 
-    paper.run_paper_benchmark(args.out, seed=args.seed, quick=args.quick,
-                              skip_growth=args.skip_growth, progress=_progress("bench paper"))
+    _run_suite(args, "bench paper", lambda progress: paper.run_paper_benchmark(
+        args.out, seed=args.seed, quick=args.quick, skip_growth=args.skip_growth,
+        progress=progress))
     return 0
 
 
 def run_growth(args) -> int:
     """``mcpm bench growth``."""
     from benchmarks import paper
-    from benchmarks.paper.growth import growth_cases
 
-    total = len(growth_cases(paper.BenchmarkConfig.full()))
-    paper.run_growth_benchmark(args.out, case_timeout_s=args.case_timeout,
-                               progress=_progress("bench growth", total))
+    _run_suite(args, "bench growth", lambda progress: paper.run_growth_benchmark(
+        args.out, case_timeout_s=args.case_timeout, progress=progress))
     return 0
 
 
@@ -137,8 +134,8 @@ def run_coupling(args) -> int:
     from benchmarks import coupling
 
     lengths = tuple(args.lengths) if args.lengths else coupling.LENGTHS
-    coupling.run_coupling_benchmark(args.out, lengths=lengths,
-                                    progress=_progress("bench coupling", len(lengths)))
+    _run_suite(args, "bench coupling", lambda progress: coupling.run_coupling_benchmark(
+        args.out, lengths=lengths, progress=progress))
     return 0
 
 
@@ -147,6 +144,7 @@ def run_robustness(args) -> int:
     from benchmarks import robustness
 
     cases = robustness.DEFAULT_CASES
-    summary = robustness.run_robustness_benchmark(
-        args.out, cases, progress=_progress("bench robustness", len(cases)))
+    summary = _run_suite(args, "bench robustness", lambda progress:
+                         robustness.run_robustness_benchmark(args.out, cases,
+                                                             progress=progress))
     return 0 if all(r["status"] == "certified" for r in summary["cases"]) else 1

@@ -15,9 +15,21 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UsageError, add_model_arguments, build_problem, error
+from .common import (
+    METHOD_CHOICES,
+    UsageError,
+    add_allocation_arguments,
+    add_model_arguments,
+    allocation_kwargs,
+    build_problem,
+    check_output_dir,
+    error,
+    number,
+)
 
 __all__ = ["add_parser", "run"]
+
+_ALLOCATION_OPTIONS = ("method", "w", "horizon", "optimizer", "seed", "max_mutation", "solver")
 
 
 def add_parser(sub):
@@ -26,33 +38,57 @@ def add_parser(sub):
     add_model_arguments(p)
     src = p.add_argument_group("forces (a file, or an allocation)")
     src.add_argument("--forces", metavar="FILE", help="force CSV (the format of mcpm allocate)")
-    src.add_argument("--method", choices=["mp", "least_norm", "minmax", "penalty",
-                                          "constrained"],
+    src.add_argument("--method", choices=METHOD_CHOICES,
                      help="allocate inline (default without --forces: penalty)")
-    src.add_argument("--w", type=float, default=None, help="penalty coefficient (default 500)")
-    src.add_argument("--horizon", choices=["step", "trajectory"], default="step")
-    src.add_argument("--optimizer", choices=["exact", "pso"], default="exact")
-    src.add_argument("--seed", type=int, default=0, help="PSO seed")
-    src.add_argument("--max-mutation", type=float, help="K [N] (constrained)")
-    src.add_argument("--solver", help="allocation backend")
-    p.add_argument("--motion-module", metavar="IJ", help="motion-driven module, e.g. 12 "
+    add_allocation_arguments(src, "penalty coefficient (default 500)")
+    p.add_argument("--motion-module", metavar="IJ", help="motion-driven module: row and "
+                   "column, e.g. 12, or 1.10 on a layout with 10 or more rows or columns "
                    "(default: the last one)")
-    p.add_argument("--timestep", type=float, default=1e-3, help="integrator step [s] "
-                   "(default 0.001)")
+    p.add_argument("--timestep", type=number(0.0, strict=True), default=1e-3,
+                   help="integrator step [s] (default 0.001)")
     p.add_argument("--open-loop", action="store_true", help="drive every leg by force and "
                    "stop once the platform drifts by --drift")
-    p.add_argument("--drift", type=float, default=1e-3, metavar="M",
-                   help="open-loop drift limit [m] (default 0.001)")
+    p.add_argument("--drift", type=number(0.0, strict=True), default=None, metavar="M",
+                   help="open-loop drift limit [m] (--open-loop; default 0.001)")
     p.add_argument("--out", default="mcpm-cosim", metavar="DIR",
                    help="output folder (default: ./mcpm-cosim)")
     p.set_defaults(func=run)
 
 
+def _check_options(args) -> None:
+    """Raise :class:`UsageError` naming an option that does not apply."""
+    inline = [f"--{name.replace('_', '-')}" for name in _ALLOCATION_OPTIONS
+              if getattr(args, name) is not None]
+    if args.forces and inline:
+        raise UsageError(f"give either --forces FILE or allocation options, not both (got "
+                         f"{', '.join(inline)})")
+    if args.drift is not None and not args.open_loop:
+        raise UsageError("--drift applies to --open-loop")
+    if args.motion_module is not None and args.open_loop:
+        raise UsageError("--motion-module does not apply to --open-loop (every leg is driven "
+                         "by force)")
+    check_output_dir(args.out)
+
+
+def _motion_module(model, text: str | None):
+    """``(i, j)`` of ``--motion-module`` (``None``: the last module)."""
+    if text is None:
+        return None
+    from dynamics import ConfigError
+    from dynamics.model import parse_module
+
+    try:
+        ij = parse_module(text)
+    except ConfigError as err:
+        raise UsageError(f"--motion-module {text}: {err.args[0].split(': ', 1)[1]}") from err
+    if ij not in model.module_indices:
+        raise UsageError(f"--motion-module {text}: module ({ij[0]}, {ij[1]}) is not in the "
+                         f"{model.rows} x {model.cols} layout")
+    return ij
+
+
 def _forces(args, model, traj, problem):
     """``(forces (T, n), description)`` from the file or the inline allocation."""
-    inline = args.method is not None or args.w is not None
-    if args.forces and inline:
-        raise UsageError("give either --forces FILE or allocation options, not both")
     if args.forces:
         from dynamics.forcefile import read_force_csv
 
@@ -60,16 +96,12 @@ def _forces(args, model, traj, problem):
     from allocator import allocate
 
     method = args.method or "penalty"
-    w = 500.0 if args.w is None else args.w
-    if method == "constrained" and args.max_mutation is None:
-        raise UsageError("--method constrained needs --max-mutation K")
-    if args.optimizer == "pso" and (method != "penalty" or args.horizon != "step"):
-        raise UsageError("--optimizer pso needs --method penalty --horizon step")
-    res = allocate(problem, method, w=w if method == "penalty" else 0.0, horizon=args.horizon,
-                   max_mutation=args.max_mutation, solver=args.solver,
-                   optimizer=args.optimizer, seed=args.seed)
-    what = f"{method}" + (f", w = {w:g}, horizon {args.horizon}, {args.optimizer}"
-                          if method == "penalty" else "")
+    kw = allocation_kwargs(args, method, w_default=500.0)
+    from benchmarks.common import usable_terminal
+
+    res = allocate(problem, method, progress=usable_terminal(sys.stderr), **kw)
+    what = f"{method}" + (f", w = {kw['w']:g}, horizon {kw['horizon']}, "
+                          f"{kw.get('optimizer', 'exact')}" if "w" in kw else "")
     return res.forces, f"allocation: {what}"
 
 
@@ -80,23 +112,26 @@ def run(args) -> int:
 
     from .common import build_model
 
-    if not args.timestep > 0:
-        raise UsageError("--timestep must be > 0")
+    _check_options(args)
+    if not args.forces:
+        allocation_kwargs(args, args.method or "penalty", w_default=500.0)  # usage first
     model = build_model(args)
+    module = _motion_module(model, args.motion_module)
     traj = read_trajectory_csv(args.trajectory) if args.trajectory else paper_trajectory()
     problem, _, _ = build_problem(args)
     forces, source = _forces(args, model, traj, problem)
     settings = CosimSettings(timestep=args.timestep)
     out = Path(args.out)
     if args.open_loop:
-        res = open_loop(model, traj, forces, drift_limit=args.drift, settings=settings)
+        drift = 1e-3 if args.drift is None else args.drift
+        res = open_loop(model, traj, forces, drift_limit=drift, settings=settings)
         write_open_loop(res, out, source)
         when = "never" if res.drift_time is None else f"after {res.drift_time:.3f} s"
-        print(f"open loop: drift passed {args.drift:g} m {when}; growth {res.growth_rate:.3f} /s "
+        print(f"open loop: drift passed {drift:g} m {when}; growth {res.growth_rate:.3f} /s "
               f"(linearised model: {res.predicted_rate:.3f} /s)")
         print(f"wrote    {out}", file=sys.stderr)
         return 0
-    res = cosimulate(model, traj, forces, args.motion_module, settings=settings,
+    res = cosimulate(model, traj, forces, module, settings=settings,
                      progress=_progress(len(traj)))
     write_cosim(res, out, source)
     s = res.summary()
@@ -117,7 +152,10 @@ def run(args) -> int:
 
 
 def _progress(total: int):
-    if not sys.stderr.isatty():
+    """A tqdm bar over the samples on a usable terminal, else ``None``."""
+    from benchmarks.common import usable_terminal
+
+    if not usable_terminal(sys.stderr):
         return None
     from tqdm.auto import tqdm
 

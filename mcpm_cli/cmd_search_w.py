@@ -21,7 +21,9 @@ EXIT_INFEASIBLE = 3
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``search-w`` on an ``argparse`` sub-parser collection; sets ``func=run``."""
-    from .common import add_model_arguments
+    from allocator.api import W_MAX
+
+    from .common import add_model_arguments, count, number
 
     p = subparsers.add_parser(
         "search-w",
@@ -31,20 +33,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_model_arguments(p)
     p.add_argument(
         "--max-mutation",
-        type=float,
+        type=number(0.0, strict=True),
         required=True,
         metavar="K",
         help="largest tolerable force mutation K [N]",
     )
     p.add_argument(
         "--dw",
-        type=float,
+        type=number(0.0, strict=True),
         default=1.0,
         metavar="D",
         help="grid step of w (default 1, as in the paper)",
     )
     p.add_argument(
-        "--w-max", type=float, default=1000.0, metavar="W", help="largest w tried (default 1000)"
+        "--w-max", type=number(0.0, high=W_MAX), default=1000.0, metavar="W",
+        help="largest w tried (default 1000)"
     )
     p.add_argument(
         "--optimizer",
@@ -52,7 +55,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default="exact",
         help="optimiser of each step-horizon allocation (default exact)",
     )
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="PSO seed (default 0)")
+    p.add_argument("--seed", type=count(0), default=None, metavar="S",
+                   help="PSO seed (--optimizer pso; default 0)")
     p.add_argument(
         "--no-compare", action="store_true", help="skip the exact mutation-constrained comparison"
     )
@@ -63,8 +67,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the search and print a summary (text or JSON); exit 3 if no ``w`` meets ``K``."""
-    from .common import build_problem
+    from benchmarks.common import usable_terminal
 
+    from .common import UsageError, build_problem
+
+    if args.seed is not None and args.optimizer != "pso":
+        raise UsageError("--seed applies to --optimizer pso")
+    seed = 0 if args.seed is None else args.seed
     problem = build_problem(args)[0]  # (problem, dynamics, times)
     try:
         res = search_penalty_weight(
@@ -73,8 +82,9 @@ def run(args: argparse.Namespace) -> int:
             dw=args.dw,
             w_max=args.w_max,
             optimizer=args.optimizer,
-            seed=args.seed,
+            seed=seed,
             compare=not args.no_compare,
+            progress=usable_terminal(sys.stderr),
         )
     except WeightSearchError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -82,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         out = res.to_dict()
         out.update(
-            seed=args.seed if args.optimizer == "pso" else None,
+            seed=seed if args.optimizer == "pso" else None,
             samples=problem.n_samples,
             legs=problem.n_forces,
         )

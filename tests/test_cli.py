@@ -103,3 +103,33 @@ def test_paper_model_matches_table_2():
     m = paper_model("1x2")
     assert m.platform.mass == 103.5
     assert m.n_legs == 12
+
+
+@pytest.mark.slow
+def test_ctrl_c_exits_130_promptly_with_one_line_and_no_file(tmp_path):
+    """SIGINT during a long trajectory allocation (2 x 2, 20,000 samples, both stages in
+    threads): exit 130 within a few seconds, one ``error:`` line, no force file."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mcpm_cli.main import main
+
+    traj = tmp_path / "t.csv"
+    assert main(["trajectory", "--samples", "20000", "--out", str(traj)]) == 0
+    out = tmp_path / "f.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "mcpm_cli.main", "allocate", "--modules",
+                             "2x2", "--trajectory", str(traj), "--method", "penalty", "--w",
+                             "500", "--horizon", "trajectory", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)  # well inside stage 1 (the whole solve takes about a minute)
+    assert proc.poll() is None
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert time.perf_counter() - t0 < 5.0
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines == ["error: interrupted"], err
+    assert not out.exists() and not list(tmp_path.glob("*.tmp"))

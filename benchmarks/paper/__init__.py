@@ -40,7 +40,7 @@ from .growth import estimate, run_growth_benchmark
 from .performance import trajectory_target
 from .reports import write_findings
 from .runs import exact_step_given_previous
-from .suite import OUTPUT_FILES, run_paper_benchmark
+from .suite import OUTPUT_FILES, run_paper_benchmark, stage_count
 
 __all__ = [
     "W_VALUES",
@@ -53,6 +53,7 @@ __all__ = [
     "BenchmarkConfig",
     "run_paper_benchmark",
     "run_growth_benchmark",
+    "stage_count",
     "estimate",
     "trajectory_target",
     "exact_step_given_previous",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..common import stage_display
 from . import __doc__ as _doc
 from .suite import run_paper_benchmark
 
@@ -18,7 +19,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="small subset for smoke tests")
     ap.add_argument("--skip-growth", action="store_true", help="leave out the growth study")
     a = ap.parse_args(argv)
-    run_paper_benchmark(a.out, a.seed, a.quick, a.skip_growth)
+    run_paper_benchmark(a.out, a.seed, a.quick, a.skip_growth,
+                        progress=stage_display("bench paper"))
     return 0
 
 

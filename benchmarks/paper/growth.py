@@ -138,6 +138,7 @@ def run_growth(cfg: BenchmarkConfig, rep: Reporter, deadline: float) -> dict:
             entry.update(status="not run (growth budget exhausted)"
                          + (", estimated" if est else ""), **(est or {}))
             results.append(entry)
+            rep.skip(1)
             continue
         if est is not None and est["solve_s"] * 1.5 + 3 > timeout:
             entry.update(status=f"not run (estimate exceeds the {timeout:.0f} s left), "
@@ -177,7 +178,8 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
     case_timeout_s : float [s]
         Timeout of one case.
     progress : bool or callable
-        ``True``: one line per case on stderr; a callable receives each message.
+        ``True``: one timestamped line per case on stderr, with the case number, the total
+        and an ETA; a callable receives each message (:class:`benchmarks.common.Reporter`).
     config : BenchmarkConfig, optional
         The cases (``growth_T_layout``, ``growth_T``, ``growth_layouts``, ``perf_w``);
         default :meth:`BenchmarkConfig.full`.
@@ -190,12 +192,13 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
     """
     cfg = replace(config or BenchmarkConfig.full(), growth_budget_s=math.inf,
                   growth_case_timeout_s=case_timeout_s)
-    rep = Reporter(progress)
     out = prepare_out_dir(out_dir, "growth")
     t0 = time.perf_counter()
-    summary = {"machine": machine_info(), "growth": run_growth(cfg, rep, math.inf)}
-    summary["wall_time_s"] = time.perf_counter() - t0
-    (out / "growth_full.md").write_text(growth_markdown(summary))
-    (out / "growth_full.json").write_text(json.dumps(summary, indent=1, default=json_default))
-    rep(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
+    with Reporter(progress, total=len(growth_cases(cfg))) as rep:
+        summary = {"machine": machine_info(), "growth": run_growth(cfg, rep, math.inf)}
+        summary["wall_time_s"] = time.perf_counter() - t0
+        (out / "growth_full.md").write_text(growth_markdown(summary))
+        (out / "growth_full.json").write_text(json.dumps(summary, indent=1,
+                                                         default=json_default))
+        rep.done(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
     return summary

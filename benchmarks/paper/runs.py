@@ -150,13 +150,15 @@ def _front(layout, prob, cfg: BenchmarkConfig, K0: float, K_minmax: float, rep, 
     Ks = np.geomspace(feasible, max(K_minmax, feasible * 1.01), cfg.front_points)
     front = []
     t_front = time.perf_counter()
+    reported = 0
     for i in _coarse_to_fine(len(Ks)):
         if time.perf_counter() - t_front > cfg.front_budget_s or time.perf_counter() > deadline:
             notes.append(f"{layout} front: stopped after {len(front)} of {len(Ks)} points "
                          f"(front budget {cfg.front_budget_s:g} s)")
             break
         K = float(Ks[i])
-        rep(f"{layout}: front point {len(front) + 1}/{len(Ks)}: K = {K:.4g} N")
+        reported += 1
+        rep(f"{layout}: front point {reported}/{len(Ks)}: K = {K:.4g} N")
         tn = []
         try:
             c, wall = trajectory_allocation(prob, tn, deadline, method="constrained",
@@ -166,6 +168,7 @@ def _front(layout, prob, cfg: BenchmarkConfig, K0: float, K_minmax: float, rep, 
             continue
         notes += [f"{layout} front K={K:.6g}: {s}" for s in tn]
         front.append(_row(layout, "front", c, wall, w=0.0, K=K, note="; ".join(tn)))
+    rep.skip(len(Ks) - reported)
     front.sort(key=lambda r: r["K"])
     return front, feasible, infeasible
 

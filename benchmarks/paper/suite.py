@@ -11,7 +11,7 @@ from ..common import Progress, Reporter, json_default, machine_info, prepare_out
 from .config import BenchmarkConfig
 from .cosim import cosim_markdown, run_cosim
 from .figures import write_figures
-from .growth import run_growth
+from .growth import growth_cases, run_growth
 from .performance import run_performance
 from .reports import (
     growth_markdown,
@@ -22,7 +22,7 @@ from .reports import (
 )
 from .runs import run_layout
 
-__all__ = ["OUTPUT_FILES", "run_paper_benchmark"]
+__all__ = ["OUTPUT_FILES", "run_paper_benchmark", "stage_count"]
 
 OUTPUT_FILES = ("results.md", "results.csv", "performance.md", "growth.md", "cosim.md",
                 "summary.json", "findings.md")
@@ -52,7 +52,9 @@ def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
     skip_growth : bool
         Leave out the growth study (``growth.md`` says so).
     progress : bool or callable
-        ``True``: one line per stage on stderr; a callable receives each stage's message.
+        ``True``: one timestamped line per stage on stderr, with the stage number, the total
+        (:func:`stage_count`) and an ETA; a callable receives each stage's message (see
+        :class:`benchmarks.common.Reporter`).
     time_budget_s : float [s]
         Soft wall-clock budget; the front and the growth study shrink to fit it.
     config : BenchmarkConfig, optional
@@ -64,7 +66,23 @@ def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
         The summary also written to ``summary.json`` (without the per-sample curves).
     """
     cfg = config or (BenchmarkConfig.quick() if quick else BenchmarkConfig.full())
-    rep = Reporter(progress)
+    with Reporter(progress, total=stage_count(cfg, skip_growth)) as rep:
+        return _run(cfg, seed, quick, skip_growth, rep, out_dir, time_budget_s)
+
+
+def stage_count(cfg: BenchmarkConfig, skip_growth: bool = False) -> int:
+    """Number of stages a run of ``cfg`` reports (its progress total): per layout least
+    norm and min-max, three per weight, the front's search and points; the performance
+    comparisons, the co-simulations, the growth cases and the figures."""
+    per_layout = 2 + 3 * len(cfg.w_values) + cfg.front_points
+    count = len(cfg.layouts) * per_layout + len(cfg.linprog_cases) + 2
+    count += len(cfg.cosim_layouts) + 1
+    return count if skip_growth else count + len(growth_cases(cfg))
+
+
+def _run(cfg: BenchmarkConfig, seed: int, quick: bool, skip_growth: bool, rep: Reporter,
+         out_dir, time_budget_s: float) -> dict:
+    """The run of :func:`run_paper_benchmark`, reporting every stage to ``rep``."""
     out = prepare_out_dir(out_dir, "paper")
     t_start = time.perf_counter()
     deadline = t_start + time_budget_s
@@ -88,5 +106,5 @@ def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
                                    for k, v in summary["layouts"].items()}}
     (out / "summary.json").write_text(json.dumps(slim, indent=1, default=json_default))
     write_findings(json.loads((out / "summary.json").read_text()), out / "findings.md")
-    rep(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
+    rep.done(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
     return slim
