@@ -18,13 +18,14 @@ Layers, each importing only those below it (checked by import-linter, ``pyprojec
   :mod:`~allocator.settings`, :mod:`~allocator.metrics`, :mod:`~allocator.errors`.
 """
 
-from .api import METHODS, allocate
+from .api import ALIASES, METHODS, allocate
 from .errors import (
     AllocationError,
     InfeasibleError,
     InvalidProblemError,
     NotOptimalError,
     NumericalError,
+    SolveCancelled,
     SolverError,
 )
 from .metrics import mutation, peak_force, penalty_values, trajectory_metrics
@@ -42,6 +43,8 @@ __all__ = [
     "InvalidProblemError",
     "NotOptimalError",
     "NumericalError",
+    "SolveCancelled",
+    "ALIASES",
     "METHODS",
     "Settings",
     "StageReport",

@@ -29,13 +29,28 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InvalidProblemError
-from .family_solve import check_solver, family_solvers, solve_family
 from .per_sample import least_norm_allocation, step_allocation
 from .problem import AllocationProblem
 from .result import Allocation
-from .settings import Settings
-from .stage import TRAJECTORY_SOLVERS, TrajectoryObjective
-from .two_stage import solve_trajectory
+from .settings import TRAJECTORY_SOLVERS, Settings
+
+# The family (cvxpy, scipy.sparse) and the whole-trajectory solve (numba kernels) are imported
+# when a call needs them, so that a process that never uses them does not pay for the imports.
+
+
+
+def _family():
+    from . import family_solve
+
+    return family_solve
+
+
+def _trajectory(problem, kind: str, solver, settings, progress, **objective) -> Allocation:
+    from .stage import TrajectoryObjective
+    from .two_stage import solve_trajectory
+
+    return solve_trajectory(problem, TrajectoryObjective(kind, **objective), solver, settings,
+                            progress)
 
 __all__ = ["allocate", "METHODS", "ALIASES", "W_MAX"]
 
@@ -151,17 +166,17 @@ def _least_norm(problem: AllocationProblem, solver, settings: Settings) -> Alloc
     if solver == "svd" or (solver is not None and not isinstance(solver, str)):
         raise InvalidProblemError("solver", f"{solver!r} cannot take bounds or a mutation "
                                   f"bound; with them one of "
-                                  f"{', '.join(family_solvers(qp=True))}")
+                                  f"{', '.join(_family().family_solvers(qp=True))}")
     if solver is not None:
         try:
-            check_solver(solver, qp=True)
+            _family().check_solver(solver, qp=True)
         except InvalidProblemError as err:
             raise InvalidProblemError("solver", f"unknown solver {solver!r}; one of svd "
                                       f"(closed form, no limits), "
-                                      f"{', '.join(family_solvers(qp=True))}") from err
+                                      f"{', '.join(_family().family_solvers(qp=True))}") from err
     problem.check_bounds()  # InfeasibleError naming the first sample
-    res = solve_family(problem, w=0.0, solver=solver or "osqp", aggregate="sum",
-                       force_norm="sq2", mutation_norm="sq2", settings=settings)
+    res = _family().solve_family(problem, w=0.0, solver=solver or "osqp", aggregate="sum",
+                                 force_norm="sq2", mutation_norm="sq2", settings=settings)
     return Allocation(**{**res.__dict__, "method": "least_norm"})
 
 
@@ -253,13 +268,11 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
     if method == "penalty":
         if horizon == "step":
             return step_allocation(problem, w, solver, settings, "penalty")
-        return solve_trajectory(problem, TrajectoryObjective("penalty", w=w),
-                                _trajectory_solver(solver), settings, progress)
+        return _trajectory(problem, "penalty", _trajectory_solver(solver), settings, progress,
+                           w=w)
     if method == "constrained":
         if max_mutation is None:
             raise InvalidProblemError("max_mutation", "method='constrained' needs K > 0")
-        objective = TrajectoryObjective("constrained",
-                                        max_mutation=_check_K(max_mutation, problem))
-        return solve_trajectory(problem, objective, _trajectory_solver(solver), settings,
-                                progress)
-    return solve_family(problem, w=w, solver=solver, settings=settings, **family)
+        return _trajectory(problem, "constrained", _trajectory_solver(solver), settings,
+                           progress, max_mutation=_check_K(max_mutation, problem))
+    return _family().solve_family(problem, w=w, solver=solver, settings=settings, **family)

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Settings", "KERNELS"]
+__all__ = ["Settings", "KERNELS", "TRAJECTORY_SOLVERS"]
+
+TRAJECTORY_SOLVERS = ("ipm", "clarabel", "highs", "linprog")
+"""Backends of the trajectory horizon: the banded IPM and the general LP backends."""
 
 KERNELS = ("auto", "numba", "numpy")
 """Linear-algebra kernels of the banded IPM: ``"auto"`` (numba when installed, else numpy),

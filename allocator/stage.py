@@ -28,12 +28,10 @@ from .formulations.staged import (
 from .metrics import penalty_values
 from .problem import AllocationProblem
 from .result import Status
-from .settings import Settings
+from .settings import TRAJECTORY_SOLVERS, Settings
 
 __all__ = ["TRAJECTORY_SOLVERS", "TrajectoryObjective", "StageResult", "solve_stage"]
 
-TRAJECTORY_SOLVERS = ("ipm", "clarabel", "highs", "linprog")
-"""Backends of the trajectory horizon: the banded IPM and the general LP backends."""
 
 
 @dataclass(frozen=True)

@@ -235,21 +235,24 @@ class OpenLoopResult:
 
 # ------------------------------------------------------------------ inputs
 def motion_legs_of(model, module: str | tuple[int, int] | None = None) -> np.ndarray:
-    """The six legs (force order) of ``module`` (``"12"`` or ``(1, 2)``; default: the last)."""
+    """The six legs (force order) of ``module`` (``"12"``, ``"1.10"`` or ``(1, 2)``; default:
+    the last module)."""
+    from .errors import ConfigError
+    from .model import parse_module
+
     mods = model.module_indices
     if module is None:
         ij = mods[-1]
     else:
         if isinstance(module, str):
-            text = module.strip()
-            if len(text) != 2 or not text.isdigit():
-                raise CosimError(f"motion module {module!r}: expected two digits, row and "
-                                 f"column (e.g. '12')")
-            ij = (int(text[0]), int(text[1]))
+            try:
+                ij = parse_module(module)
+            except ConfigError as err:
+                raise CosimError(f"motion module: {err}") from err
         else:
             ij = tuple(int(v) for v in module)
         if ij not in mods:
-            raise CosimError(f"motion module {''.join(map(str, ij))} is not in the "
+            raise CosimError(f"motion module {ij[0]}.{ij[1]} (row, column) is not in the "
                              f"{model.rows} x {model.cols} layout")
     k = mods.index(ij)
     return np.arange(6 * k, 6 * k + 6)
@@ -263,7 +266,8 @@ def _check_forces(model, traj, forces) -> np.ndarray:
     bad = ~np.isfinite(F)
     if bad.any():
         t, k = np.argwhere(bad)[0]
-        raise CosimError(f"force of leg {model.leg_labels[k]} at sample {t} is not finite")
+        raise CosimError(f"force of leg {model.leg_labels[k]} at sample {t + 1} is not "
+                         "finite")
     return F
 
 
@@ -276,7 +280,7 @@ def _check_motion_jacobian(model, traj, legs: np.ndarray) -> None:
     t = int(np.argmax(cond))
     if not cond[t] <= model.max_condition:
         raise CosimError(f"the Jacobian of the motion-driven legs is ill-conditioned at sample "
-                         f"{t} (condition {cond[t]:.3g} > {model.max_condition:g}): their "
+                         f"{t + 1} (condition {cond[t]:.3g} > {model.max_condition:g}): their "
                          "forces are not determined by the motion")
 
 
@@ -502,7 +506,7 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
             d.ctrl[:] = F[i, mm.force_legs]
         mujoco.mj_forward(m, d)
         if not (np.isfinite(d.qpos).all() and abs(d.time - traj.t[i]) < 1e-6):
-            raise SimulationError(f"the simulation diverged before sample {i} "
+            raise SimulationError(f"the simulation diverged before sample {i + 1} "
                                   f"(t = {traj.t[i]:g} s)")
         pose[i], R = _pose_from(d.qpos)
         pos_err[i] = float(np.linalg.norm(d.qpos[:3] - qr[i, :3]))

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from .errors import TrajectoryError
 from .textfile import data_lines, read_text, write_text_atomic
@@ -110,6 +109,8 @@ class Trajectory:
             raise TrajectoryError("a trajectory of one sample cannot be resampled")
         tn = np.linspace(self.t[0], self.t[-1], n_samples)
         with np.errstate(all="ignore"):
+            from scipy.interpolate import CubicSpline
+
             arrays = [CubicSpline(self.t, a, axis=0)(tn) for a in (self.q, self.qd, self.qdd)]
         return Trajectory(tn, *arrays)
 
@@ -241,6 +242,8 @@ def _spline_derivative(t: np.ndarray, values: np.ndarray, order: int,
     """
     with np.errstate(all="ignore"):
         try:
+            from scipy.interpolate import CubicSpline
+
             d = CubicSpline(t, values, axis=0, bc_type="not-a-knot")(t, order)
         except ValueError:
             d = np.full_like(values, np.nan)

@@ -7,7 +7,6 @@ import sys
 import numpy as np
 
 from allocator import allocate
-from benchmarks.common import usable_terminal
 from dynamics.trajectory import write_csv_atomic
 
 from .common import (
@@ -15,8 +14,10 @@ from .common import (
     add_allocation_arguments,
     add_model_arguments,
     allocation_kwargs,
+    announce_compilation,
     build_problem,
     check_output_file,
+    uses_banded_ipm,
 )
 
 
@@ -38,7 +39,11 @@ def add_parser(sub):
 def run(args) -> int:
     kw = allocation_kwargs(args, args.method)
     check_output_file(args.out)
+    if uses_banded_ipm(args.method, kw):
+        announce_compilation()
     problem, dyn, times = build_problem(args, args.lower, args.upper, args.leg_max_mutation)
+    from benchmarks.common import usable_terminal
+
     res = allocate(problem, args.method, progress=usable_terminal(sys.stderr), **kw)
     data = np.column_stack([problem.t, res.forces])
     write_csv_atomic(args.out, ["t", *dyn.labels], data)

@@ -12,8 +12,6 @@ import argparse
 import json
 import sys
 
-from allocator.search import WeightSearchError, search_penalty_weight
-
 __all__ = ["add_parser", "run"]
 
 EXIT_INFEASIBLE = 3
@@ -67,6 +65,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the search and print a summary (text or JSON); exit 3 if no ``w`` meets ``K``."""
+    from allocator.search import WeightSearchError, search_penalty_weight
     from benchmarks.common import usable_terminal
 
     from .common import UsageError, build_problem

@@ -239,3 +239,19 @@ def error(message) -> None:
     if not text and isinstance(message, BaseException):
         text = type(message).__name__
     print(f"error: {text}", file=sys.stderr)
+
+
+def uses_banded_ipm(method: str, kw: dict) -> bool:
+    """Whether :func:`allocator.allocate` with these arguments runs the banded IPM."""
+    trajectory = method == "constrained" or kw.get("horizon") == "trajectory"
+    return trajectory and kw.get("solver") in (None, "ipm") and kw.get("optimizer") != "pso"
+
+
+def announce_compilation() -> None:
+    """On the first run after an install (numba's cache is empty) say on stderr, in one line,
+    that the banded IPM's kernels are compiled once; later runs load them from the cache."""
+    from allocator.backends.banded_ipm import kernels_cached
+
+    if not kernels_cached():
+        print("note: compiling the interior-point kernels once (about 10 s); later runs load "
+              "them from numba's cache", file=sys.stderr, flush=True)

@@ -7,6 +7,7 @@ import argparse
 import importlib
 import json
 import logging
+import os
 import re
 import sys
 import warnings
@@ -119,5 +120,21 @@ def print_json(data) -> None:
     sys.stdout.write("\n")
 
 
+def entry() -> None:
+    """The ``mcpm`` console script: :func:`main`, then exit without the interpreter's teardown.
+
+    Every file is written and closed and the threads are joined when :func:`main` returns;
+    what is left is unloading the compiled libraries, which costs about 0.15 s after a solve
+    (LLVM's static destructors) for nothing a user needs.
+    """
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        logging.shutdown()
+        os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -133,3 +133,22 @@ def test_ctrl_c_exits_130_promptly_with_one_line_and_no_file(tmp_path):
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert lines == ["error: interrupted"], err
     assert not out.exists() and not list(tmp_path.glob("*.tmp"))
+
+
+@pytest.mark.slow
+def test_first_run_after_install_says_it_compiles_the_kernels_once(tmp_path):
+    """With an empty numba cache the first trajectory allocation says, in one line, that it
+    compiles the kernels; the next one, with the cache filled, says nothing."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    argv = [sys.executable, "-m", "mcpm_cli.main", "allocate", "--method", "penalty", "--w",
+            "500", "--horizon", "trajectory", "--quiet", "--out", str(tmp_path / "f.csv")]
+    first = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
+    second = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0 and second.returncode == 0, first.stderr
+    notes = [ln for ln in first.stderr.splitlines() if "compiling" in ln]
+    assert len(notes) == 1 and notes[0].startswith("note: compiling the interior-point kernels")
+    assert "compiling" not in second.stderr

@@ -349,3 +349,16 @@ def test_ctrl_c_ends_both_stages_promptly():
                          timeout=600).stdout.split()
     assert out[0] == "interrupted", out
     assert float(out[1]) < 5.0 and int(out[2]) == 1
+
+
+def test_build_and_solve_times_are_phases_that_add_up_to_the_call():
+    import time
+
+    problem = synthetic_problem(200, 12, seed=5)
+    for settings in (PARALLEL, SEQUENTIAL):
+        t0 = time.perf_counter()
+        a = allocate(problem, "penalty", w=100.0, horizon="trajectory", settings=settings)
+        wall = time.perf_counter() - t0
+        assert a.build_time > 0 and a.solve_time > 0
+        assert a.build_time + a.solve_time <= wall
+        assert a.build_time + a.solve_time >= 0.9 * wall - 0.005

@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from scipy.linalg import blas as _blas
-from scipy.linalg import lapack as _lapack
 
 from ..errors import NumericalError
 
@@ -383,6 +381,9 @@ def _btchol_blas(Md, Mo, sc, reg, L, WT):
     is the C-order lower factor) and ``WT[t].T`` (which is ``W_t`` in Fortran order), so
     LAPACK and BLAS copy nothing.
     """
+    from scipy.linalg import blas as _blas  # on first use: scipy.linalg costs 0.1 s to import
+    from scipy.linalg import lapack as _lapack
+
     T, p, _ = Md.shape
     diag = np.arange(p)
     for t in range(T):

@@ -36,7 +36,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lapack
 
 from ..errors import NumericalError, SolveCancelled
 from ..formulations.staged import StagedLP
@@ -421,6 +420,8 @@ class _Factor:
         if not (np.isfinite(Md).all() and np.isfinite(Mo).all()) or not (diag > 0).any():
             raise NumericalError("ipm", "normal matrix is not finite or has no positive diagonal")
         sc = 1.0 / np.sqrt(np.maximum(diag, 1e-30 * float(diag.max())))
+        from scipy.linalg import lapack  # on first use (the compiled kernels do not need it)
+
         Ms = Md * sc[:, :, None] * sc[:, None, :]
         Ms[:, np.arange(p), np.arange(p)] += reg
         Os = np.zeros_like(Mo)
@@ -449,6 +450,8 @@ class _Factor:
                 self.sigma = floor + max(self.sigma, 0.0)
 
     def _solve_k(self, rhs: np.ndarray) -> np.ndarray:
+        from scipy.linalg import lapack
+
         x, info = lapack.dpbtrs(self.c, (self.scale * rhs)[:, None], lower=1, overwrite_b=1)
         if info != 0:
             raise NumericalError("ipm", f"banded solve failed (info={info})")
@@ -883,3 +886,4 @@ def kernels_cached() -> bool:
     except AttributeError:  # a numba without these cache internals: assume cached
         return True
     return all(os.path.exists(p) for p in paths)
+
