@@ -29,8 +29,9 @@ import numpy as np
 from scipy.interpolate import BPoly, CubicSpline
 
 from .errors import CosimError, SimulationError
-from .kinematics import angular_velocity, rotation_matrix
+from .kinematics import leg_kinematics
 from .mjcf import MujocoMCPM, build_mujoco
+from .trajectory import Trajectory
 
 __all__ = [
     "CosimSettings",
@@ -271,10 +272,8 @@ def _check_forces(model, traj, forces) -> np.ndarray:
     return F
 
 
-def _check_motion_jacobian(model, traj, legs: np.ndarray) -> None:
-    from .kinematics import leg_kinematics
-
-    J = leg_kinematics(model, traj, check=False).J[:, :, legs].copy()
+def _check_motion_jacobian(model, kin, legs: np.ndarray) -> None:
+    J = kin.J[:, :, legs].copy()
     J[:, 3:, :] /= model.moment_scale
     cond = np.linalg.cond(J)
     t = int(np.argmax(cond))
@@ -302,21 +301,16 @@ class _Path:
         return self.poly(t), self.poly(t, 1), self.poly(t, 2)
 
 
-def _legs(model, q, qd, qdd):
-    """Leg lengths, rates and accelerations ``(k, n)`` at poses ``q`` with rates ``qd`` and
-    accelerations ``qdd``; also ``R`` and the angular velocity."""
-    R = rotation_matrix(q[:, 3:])
-    omega, alpha = angular_velocity(q[:, 3:], qd[:, 3:], qdd[:, 3:])
-    r = np.einsum("kij,nj->kni", R, model.platform_joints)
-    d = q[:, None, :3] + r - model.base_joints[None]
-    L = np.linalg.norm(d, axis=2)
-    s = d / L[..., None]
-    w = omega[:, None, :]
-    vb = qd[:, None, :3] + np.cross(w, r)
-    ab = qdd[:, None, :3] + np.cross(alpha[:, None, :], r) + np.cross(w, np.cross(w, r))
-    Ld = np.einsum("kni,kni->kn", s, vb)
-    Ldd = np.einsum("kni,kni->kn", s, ab) + (np.einsum("kni,kni->kn", vb, vb) - Ld**2) / L
-    return L, Ld, Ldd, R, omega
+def _leg_motion(model, path: _Path, t: np.ndarray, chunk: int = 4096):
+    """Leg lengths, rates and accelerations ``(k, n)`` at the times ``t`` along ``path``
+    (:func:`~dynamics.kinematics.leg_kinematics`, a chunk of times at a time)."""
+    out = [], [], []
+    for a in range(0, t.size, chunk):
+        tt = t[a:a + chunk]
+        kin = leg_kinematics(model, Trajectory(tt, *path(tt)), check=False)
+        for acc, v in zip(out, (kin.L, kin.Ld, kin.Ldd), strict=True):
+            acc.append(v)
+    return tuple(np.concatenate(v) for v in out)
 
 
 def _pose_from(qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -338,18 +332,15 @@ def _attitude_error(R: np.ndarray, R_ref: np.ndarray) -> float:
     return float(np.arctan2(0.5 * np.linalg.norm(w), 0.5 * (np.trace(A) - 1.0)))
 
 
-def _set_state(mm: MujocoMCPM, d, model, q, qd, qdd) -> None:
-    """A consistent state at pose ``q`` with rates ``qd``: hinge angles in closed form, leg
-    joint rates from the closure constraints."""
+def _set_state(mm: MujocoMCPM, d, model, kin, i: int = 0) -> None:
+    """A consistent state at sample ``i`` of the kinematics ``kin``: hinge angles in closed
+    form, leg joint rates from the closure constraints."""
     import mujoco
 
     m = mm.m
     n = model.n_legs
-    L, Ld, _, R, omega = _legs(model, q[None], qd[None], qdd[None])
-    L, Ld, R, omega = L[0], Ld[0], R[0], omega[0]
-    p = q[:3]
-    bw = p + model.platform_joints @ R.T
-    s = (bw - model.base_joints) / L[:, None]
+    p, R, v, omega = kin.p[i], kin.R[i], kin.v[i], kin.omega[i]
+    L, Ld, s = kin.L[i], kin.Ld[i], kin.s[i]
     qpos = m.qpos0.copy()
     qpos[:3] = p
     quat = np.zeros(4)
@@ -375,7 +366,7 @@ def _set_state(mm: MujocoMCPM, d, model, q, qd, qdd) -> None:
         mujoco.mj_jac(m, d, j2, None, pt, mm.platform_id)
         Jc[3 * k:3 * k + 3] = j1 - j2
     legs = np.concatenate([mm.hinge1, mm.hinge2, mm.slide])
-    xi = np.concatenate([qd[:3], R.T @ omega])
+    xi = np.concatenate([v, R.T @ omega])
     qvel = np.zeros(nv)
     qvel[:6] = xi
     qvel[legs] = np.linalg.solve(Jc[:, legs], -Jc[:, :6] @ xi)
@@ -450,7 +441,8 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
                          f"unique), got {legs.size}")
     if len(traj) < 2:
         raise CosimError("a co-simulation needs at least 2 samples")
-    _check_motion_jacobian(model, traj, legs)
+    kin = leg_kinematics(model, traj, check=False)  # the samples: reference and read-out
+    _check_motion_jacobian(model, kin, legs)
     t0 = time.perf_counter()
     mm = build_mujoco(model, legs, timestep=settings.timestep, integrator=settings.integrator,
                       time_constant=settings.tc, damping_ratio=settings.damping_ratio,
@@ -464,22 +456,21 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
     starts, sizes, ends = _step_grid(t_start, traj.t, settings.timestep)
     # motion targets at every step start, their acceleration (a force on the heavy driver)
     # at every step middle, and the force legs' forces there
-    q, qd, qdd = path(starts)
-    L, Ld, _, _, _ = _legs(model, q, qd, qdd)
-    drive_pos = (L[:, legs] - mm.L0[legs]).copy()
-    drive_vel = Ld[:, legs].copy()
-    _, _, Ldd, _, _ = _legs(model, *path(starts + 0.5 * sizes))
-    drive_frc = settings.driver_mass * Ldd[:, legs]
+    L, Ld, _ = _leg_motion(model, path, starts)
+    drive_pos = L[:, legs] - mm.L0[legs]
+    drive_vel = Ld[:, legs]
+    drive_frc = settings.driver_mass * _leg_motion(model, path, starts + 0.5 * sizes)[2][:, legs]
     spline = CubicSpline(traj.t, F[:, mm.force_legs], axis=0) if mm.force_legs.size else None
     ctrl = spline(starts + 0.5 * sizes) if spline is not None else np.zeros((starts.size, 0))
-    q0, qd0, qdd0 = path(np.array([t_start]))
-    _set_state(mm, d, model, q0[0], qd0[0], qdd0[0])
+    t_first = np.array([t_start])
+    _set_state(mm, d, model, leg_kinematics(model, Trajectory(t_first, *path(t_first)),
+                                            check=False))
     d.time = t_start
     qadr = mm.driver_dofs + 1
     dadr = mm.driver_dofs
     # samples: reference, simulated
-    qr, qdr, qddr = traj.q, traj.qd, traj.qdd
-    L_s, Ld_s, Ldd_s, R_ref, _ = _legs(model, qr, qdr, qddr)
+    qr = traj.q
+    L_s, Ld_s, Ldd_s, R_ref = kin.L, kin.Ld, kin.Ldd, kin.R
     pose = np.empty((len(traj), 6))
     f_sim = np.empty((len(traj), 6))
     pos_err = np.empty(len(traj))
@@ -577,7 +568,8 @@ def open_loop(model, traj, forces, *, drift_limit: float = 1e-3,
     starts = traj.t[0] + dt * np.arange(n_steps)
     ctrl = CubicSpline(traj.t, F, axis=0)(starts + 0.5 * dt)
     q_ref, _, _ = path(starts + dt)
-    _set_state(mm, d, model, traj.q[0], traj.qd[0], traj.qdd[0])
+    first = Trajectory(traj.t[:1], traj.q[:1], traj.qd[:1], traj.qdd[:1])
+    _set_state(mm, d, model, leg_kinematics(model, first, check=False))
     d.time = traj.t[0]
     ts, drift = [], []
     drift_time = None
