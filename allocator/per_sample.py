@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from .errors import InfeasibleError, InvalidProblemError
-from .metrics import mutation, peak_force
+from .metrics import penalty_values
 from .problem import AllocationProblem
 from .result import Allocation, Certificate, Status
 from .settings import Settings
@@ -76,7 +76,7 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
         iters += r.iterations
     elapsed = time.perf_counter() - t0
     verify(problem, F, solver, settings.gap_tol)
-    V_t = peak_force(F) + w * mutation(F)
+    V_t = penalty_values(F, w)
     cert = Certificate(float(V_t.max()), float(bounds.max()), float(gaps.max()),
                        f"{solver} multipliers, per sample (gap = worst sample)")
     return Allocation(F, method, solver, Status.OPTIMAL, w, "step", float(V_t.max()), cert,

@@ -25,19 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kinematics import leg_frames
+
 __all__ = ["MujocoMCPM", "build_mujoco"]
 
 
 def _fmt(v) -> str:
     return " ".join(repr(float(x)) for x in np.ravel(v))
-
-
-def _leg_frame(s: np.ndarray) -> np.ndarray:
-    """Columns X, Y, Z of ``{A}``: Z = s, Y parallel to e_z x s (e_y for a vertical leg)."""
-    y = np.cross([0.0, 0.0, 1.0], s)
-    ny = np.linalg.norm(y)
-    y = np.array([0.0, 1.0, 0.0]) if ny < 1e-12 else y / ny
-    return np.column_stack([np.cross(y, s), y, s])
 
 
 def _fullinertia(I: np.ndarray) -> str:
@@ -119,7 +113,7 @@ def build_mujoco(model, motion_legs, *, timestep: float = 1e-3, integrator: str 
     a = model.base_joints
     d0 = P0 + model.platform_joints - a
     L0 = np.linalg.norm(d0, axis=1)
-    frames = np.array([_leg_frame(v / L) for v, L in zip(d0, L0, strict=True)])
+    frames = leg_frames(d0 / L0[:, None])
     leg = model.module.leg
     bodies = model.bodies
     plat = next(bd for bd in bodies if bd.name == "platform")
