@@ -61,56 +61,49 @@ def write_cosim(result, out_dir: str | os.PathLike, source: str = "",
     return paths
 
 
-def _pose_figure(result, path: Path) -> None:
+def _six_panels(t, ref, sim, err, titles, err_label, labels, suptitle, path: Path) -> None:
+    """2 x 3 panels: ``ref`` (wide grey) and ``sim`` (dashed) of each column, and ``err`` on
+    a red twin axis; ``labels`` names the two curves."""
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
-    units = ("mm", "mm", "mm", "mrad", "mrad", "mrad")
-    err = result.pose - result.pose_ref
     for i, ax in enumerate(axes.ravel()):
-        ax.plot(result.t, 1e3 * result.pose_ref[:, i], lw=2.5, color="0.7", label="trajectory")
-        ax.plot(result.t, 1e3 * result.pose[:, i], lw=1, ls="--", color="C0", label="MuJoCo")
-        ax.set_title(f"{POSE_COLUMNS[i]} [{units[i]}]", fontsize=10)
+        ax.plot(t, ref[:, i], lw=2.5, color="0.7", label=labels[0])
+        ax.plot(t, sim[:, i], lw=1, ls="--", color="C0", label=labels[1])
+        ax.set_title(titles[i], fontsize=10)
         ax.grid(alpha=0.3)
         tw = ax.twinx()
-        tw.plot(result.t, 1e6 * err[:, i], lw=0.8, color="C3")
+        tw.plot(t, err[:, i], lw=0.8, color="C3")
         tw.tick_params(axis="y", colors="C3", labelsize=7)
-        tw.set_ylabel(f"error [{'µm' if i < 3 else 'µrad'}]", color="C3", fontsize=8)
+        tw.set_ylabel(err_label(i), color="C3", fontsize=8)
     for ax in axes[1]:
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(fontsize=8)
-    s = result.summary()
-    fig.suptitle(f"Simulated pose against the trajectory: max position error "
-                 f"{s['max_position_error_m'] * 1e6:.2f} µm, attitude "
-                 f"{s['max_attitude_error_rad'] * 1e6:.2f} µrad", fontsize=11)
+    fig.suptitle(suptitle, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _pose_figure(result, path: Path) -> None:
+    units = ("mm", "mm", "mm", "mrad", "mrad", "mrad")
+    s = result.summary()
+    _six_panels(result.t, 1e3 * result.pose_ref, 1e3 * result.pose,
+                1e6 * (result.pose - result.pose_ref),
+                [f"{c} [{u}]" for c, u in zip(POSE_COLUMNS, units, strict=True)],
+                lambda i: f"error [{'µm' if i < 3 else 'µrad'}]", ("trajectory", "MuJoCo"),
+                f"Simulated pose against the trajectory: max position error "
+                f"{s['max_position_error_m'] * 1e6:.2f} µm, attitude "
+                f"{s['max_attitude_error_rad'] * 1e6:.2f} µrad", path)
 
 
 def _force_figure(result, path: Path) -> None:
-    plt = _plt()
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
-    err = result.force_error
-    for i, ax in enumerate(axes.ravel()):
-        ax.plot(result.t, result.forces_alloc[:, i], lw=2.5, color="0.7", label="allocated")
-        ax.plot(result.t, result.forces_sim[:, i], lw=1, ls="--", color="C0",
-                label="MuJoCo (motion-driven)")
-        ax.set_title(f"{result.labels[i]} [N]", fontsize=10)
-        ax.grid(alpha=0.3)
-        tw = ax.twinx()
-        tw.plot(result.t, err[:, i], lw=0.8, color="C3")
-        tw.tick_params(axis="y", colors="C3", labelsize=7)
-        tw.set_ylabel("error [N]", color="C3", fontsize=8)
-    for ax in axes[1]:
-        ax.set_xlabel("t [s]")
-    axes[0, 0].legend(fontsize=8)
     s = result.summary()
-    fig.suptitle(f"Motion-driven legs: forces MuJoCo needs against the allocated ones "
-                 f"(max error {max(s['force_error_max_N']):.3g} N = "
-                 f"{100 * s['force_error_max_relative']:.3f} % of max |F|)", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _six_panels(result.t, result.forces_alloc, result.forces_sim, result.force_error,
+                [f"{lab} [N]" for lab in result.labels], lambda i: "error [N]",
+                ("allocated", "MuJoCo (motion-driven)"),
+                f"Motion-driven legs: forces MuJoCo needs against the allocated ones "
+                f"(max error {max(s['force_error_max_N']):.3g} N = "
+                f"{100 * s['force_error_max_relative']:.3f} % of max |F|)", path)
 
 
 def write_open_loop(result, out_dir: str | os.PathLike, source: str = "",
