@@ -244,3 +244,55 @@ def test_cli_inconsistent_forces_exit_1_with_the_report(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "error: co-simulation does not confirm the forces" in err
     assert not json.loads((out / "cosim.json").read_text())["passed"]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "empty file"),
+    ("time,f11_1\n0.1,1\n", "the first column must be 't'"),
+    ("HEADER\n0.1,1,2\n", "row 1: 3 values, expected 13"),
+    ("HEADER\n0.1,1,2,3,4,5,6,7,8,9,10,11,nan\n", "row 1, column 'f12_6': not a finite number"),
+    ("HEADER\n0.1,1,2,3,4,5,6,7,8,9,10,11,abc\n", "not a finite number: 'abc'"),
+    ("HEADER\n\n0.2,1,2,3,4,5,6,7,8,9,10,11,12\n", "row 1: empty line inside the data"),
+])
+def test_force_file_bad_content_names_the_problem(tmp_path, text, message):
+    model = paper_model("1x2")
+    path = tmp_path / "f.csv"
+    path.write_text(text.replace("HEADER", ",".join(["t", *model.leg_labels])))
+    t = np.array([0.1, 0.2]) if "empty line" in message else np.array([0.1])
+    with pytest.raises(ForceFileError, match=message):
+        read_force_csv(path, model.leg_labels, t)
+
+
+def test_cosim_bad_forces_and_settings_are_named():
+    from dataclasses import replace
+
+    from dynamics.cosim import CosimSettings
+
+    model, traj = paper_model("1x2"), paper_trajectory(n_samples=20)
+    F = _penalty(model, traj)
+    bad = F.copy()
+    bad[4, 7] = np.nan
+    with pytest.raises(CosimError, match="force of leg f12_2 at sample 5 is not finite"):
+        cosimulate(model, traj, bad)
+    strict = replace(model, max_condition=1.0)  # every Jacobian is worse conditioned than 1
+    with pytest.raises(CosimError, match="ill-conditioned at sample 1"):
+        cosimulate(strict, traj, F)
+    with pytest.raises(CosimError, match="at least 2 samples"):
+        cosimulate(model, paper_trajectory(n_samples=1), F[:1])
+    with pytest.raises(CosimError, match="drift limit must be > 0"):
+        open_loop(model, traj, F, drift_limit=0.0)
+    for kw, field in (({"timestep": 0.0}, "timestep"), ({"impedance": 1.0}, "impedance"),
+                      ({"integrator": "leapfrog"}, "integrator")):
+        with pytest.raises(ValueError, match=f"CosimSettings.{field}"):
+            CosimSettings(**kw)
+
+
+def test_a_diverging_simulation_is_an_error_not_a_result():
+    """Forces a million times too large throw the platform off: the run stops with
+    SimulationError naming the sample instead of returning numbers."""
+    from dynamics.errors import SimulationError
+
+    model, traj = paper_model("1x2"), paper_trajectory(n_samples=10)
+    F = 1e6 * _penalty(model, traj)
+    with pytest.raises(SimulationError, match="diverged before sample"):
+        cosimulate(model, traj, F)
