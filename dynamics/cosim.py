@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -313,6 +314,20 @@ def _leg_motion(model, path: _Path, t: np.ndarray, chunk: int = 4096):
     return tuple(np.concatenate(v) for v in out)
 
 
+@contextmanager
+def _mujoco_warnings_logged():
+    """Route MuJoCo's own warnings (an unstable simulation) to ``logging`` while a run lasts,
+    instead of ``MUJOCO_LOG.TXT`` in the current directory; the previous handler is restored."""
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: _log.info("MuJoCo: %s", msg))
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
 def _pose_from(qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(pose (6,), R) of the platform from the free joint's qpos."""
     import mujoco
@@ -397,6 +412,7 @@ def _step_grid(t_start: float, t_samples: np.ndarray, dt: float):
 
 
 # ------------------------------------------------------------------ co-simulation
+@_mujoco_warnings_logged()
 def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
                settings: CosimSettings | None = None,
                tolerances: CosimTolerances | None = None, progress=None) -> CosimResult:
@@ -541,6 +557,7 @@ def predicted_growth_rate(model, traj, forces, sample: int = 0, h: float = 1e-6)
     return float(np.sqrt(real.max())) if real.size and real.max() > 0 else 0.0
 
 
+@_mujoco_warnings_logged()
 def open_loop(model, traj, forces, *, drift_limit: float = 1e-3,
               settings: CosimSettings | None = None) -> OpenLoopResult:
     """Drive every leg by ``forces`` (no motion legs) from the first sample's exact state until

@@ -287,12 +287,17 @@ def test_cosim_bad_forces_and_settings_are_named():
             CosimSettings(**kw)
 
 
-def test_a_diverging_simulation_is_an_error_not_a_result():
+def test_a_diverging_simulation_is_an_error_not_a_result(tmp_path, monkeypatch, caplog):
     """Forces a million times too large throw the platform off: the run stops with
-    SimulationError naming the sample instead of returning numbers."""
+    SimulationError naming the sample instead of returning numbers; MuJoCo's own warnings go
+    to logging, not to a MUJOCO_LOG.TXT in the current directory."""
     from dynamics.errors import SimulationError
 
+    monkeypatch.chdir(tmp_path)
     model, traj = paper_model("1x2"), paper_trajectory(n_samples=10)
     F = 1e6 * _penalty(model, traj)
-    with pytest.raises(SimulationError, match="diverged before sample"):
-        cosimulate(model, traj, F)
+    with caplog.at_level("INFO", logger="dynamics.cosim"):
+        with pytest.raises(SimulationError, match="diverged before sample"):
+            cosimulate(model, traj, F)
+    assert "MuJoCo: Nan, Inf or huge value" in caplog.text
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
