@@ -15,7 +15,7 @@ import warnings
 from . import common
 
 _SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "cmd_cosim",
-                "cmd_bench")
+                "cmd_bench", "cmd_study")
 
 _NUMBER = re.compile(r"^-(\.?\d|inf|nan)", re.IGNORECASE)
 """An argument that starts like a negative number (``-3000,-3000``, ``-1e3``, ``-inf``) is a

@@ -15,12 +15,24 @@ The package uses :mod:`allocator` and :mod:`dynamics` and never the command line
 never prints. Dask is imported only when a study runs. docs/studies.md describes it.
 """
 
-from .cases import case_key, canonical_json
+from .cases import canonical_json, case_key
 from .engine import CaseOutcome, EngineReport, Task, run_cases
-from .faults import FaultCase, FaultStudy, FaultStudyResult, fault_cases, run_fault_study, \
-    solve_fault_case
-from .sizing import SizingCell, SizingStudy, SizingStudyResult, run_sizing_study, \
-    sizing_cells, solve_sizing_cell
+from .faults import (
+    FaultCase,
+    FaultStudy,
+    FaultStudyResult,
+    fault_cases,
+    run_fault_study,
+    solve_fault_case,
+)
+from .sizing import (
+    SizingCell,
+    SizingStudy,
+    SizingStudyResult,
+    run_sizing_study,
+    sizing_cells,
+    solve_sizing_cell,
+)
 
 __all__ = [
     "CaseOutcome",

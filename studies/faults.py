@@ -168,6 +168,13 @@ class FaultStudyResult:
     study: FaultStudy = field(repr=False)
 
 
+def _reason(err) -> str:
+    """The message of an :class:`~allocator.InfeasibleError` on one line, without a leading
+    ``infeasible:``."""
+    text = " ".join(str(err).split())
+    return text[len("infeasible: "):] if text.startswith("infeasible: ") else text
+
+
 # ----------------------------------------------------------------------------- cases
 def fault_cases(model, kinds=("leg", "module")) -> list[FaultCase]:
     """The intact case, then every single-leg failure (force order), then every module
@@ -245,7 +252,7 @@ def _solve_method(sh: _Shared, method: str, J, live, labels) -> dict:
     try:
         res = allocate(problem, method, settings=sh.settings, progress=False, **kw)
     except InfeasibleError as err:
-        out[f"{method}_status"] = f"infeasible: {' '.join(str(err).split())}"
+        out[f"{method}_status"] = "infeasible: " + _reason(err)
         return out
     F = np.zeros((J.shape[0], len(labels)))
     F[:, live] = res.forces

@@ -146,6 +146,13 @@ class SizingStudyResult:
     study: SizingStudy = field(repr=False)
 
 
+def _reason(err) -> str:
+    """The message of an :class:`~allocator.InfeasibleError` on one line, without a leading
+    ``infeasible:``."""
+    text = " ".join(str(err).split())
+    return text[len("infeasible: "):] if text.startswith("infeasible: ") else text
+
+
 def sizing_cells(study: SizingStudy) -> list[SizingCell]:
     """Every cell of the grid, layouts slowest, ``K`` fastest."""
     return [SizingCell(lay, m, s, K) for lay, m, s, K in itertools.product(
@@ -187,7 +194,7 @@ def solve_sizing_cell(cell: SizingCell, shared: _Shared) -> dict:
         res = allocate(problem, "constrained", max_mutation=cell.K, settings=shared.settings,
                        progress=False)
     except InfeasibleError as err:
-        row["constrained_status"] = f"infeasible: {' '.join(str(err).split())}"
+        row["constrained_status"] = "infeasible: " + _reason(err)
         return row
     A = np.abs(res.forces)
     row.update({"constrained_H_N": float(A.max()),

@@ -1,0 +1,342 @@
+"""``mcpm study faults|sizing``: studies over many exact solves, on Dask (docs/studies.md).
+
+Dask is imported only when a study runs (the command line's start-up time stays that of the
+other subcommands).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from .common import UsageError, check_output_dir, count, number
+
+__all__ = ["add_parser", "run_faults", "run_sizing"]
+
+_ENGINE_HELP = ("Runs on Dask: by default an embedded local cluster of min(cases, cores) "
+                "worker processes with one thread each; --scheduler uses a running cluster. "
+                "Every finished case is kept in DIR/cache under a key of its inputs, so a "
+                "rerun computes only what is missing and an interrupted study (Ctrl-C, exit "
+                "130) resumes where it stopped. The tables and figures are written when every "
+                "case has run; a failed case is a row with its error (exit 1).")
+
+
+def _add_common(p: argparse.ArgumentParser, suite: str) -> None:
+    p.add_argument("--study", metavar="FILE", help=f"TOML study file ([{suite}] and [engine] "
+                   "tables; command-line options override it)")
+    p.add_argument("--config", metavar="FILE", help="TOML model file (overrides of the "
+                   "paper's model)")
+    p.add_argument("--trajectory", metavar="FILE", help="trajectory CSV (default: the paper's "
+                   "Eq. (27))")
+    p.add_argument("--samples", type=count(2), default=None, metavar="N",
+                   help="resample the trajectory to N uniform samples")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help=f"output folder: tables, figures and the case cache (default "
+                   f"./mcpm-study/{suite})")
+    g = p.add_argument_group("engine")
+    g.add_argument("--workers", type=count(1), default=None, metavar="N",
+                   help="workers of the embedded cluster (default min(cases, cores); never "
+                   "more than the cores)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="address of a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (its "
+                   "workers need mcpm-alloc installed)")
+    g.add_argument("--limit", type=count(0), default=None, metavar="N",
+                   help="compute at most N cases in this run, then stop (rerun to go on)")
+
+
+def add_parser(sub):
+    p = sub.add_parser("study", help="fault and sizing studies over many exact solves, on "
+                       "Dask", description="Studies over many independent exact allocations, "
+                       "one Dask task per case. " + _ENGINE_HELP)
+    studies = p.add_subparsers(dest="study_kind", required=True, parser_class=type(p))
+
+    f = studies.add_parser(
+        "faults", help="every single-leg and module failure: feasibility, peak force needed",
+        description="Every single-leg failure and every module failure of a layout on a "
+        "trajectory (a failed leg is passive: force 0), with the intact machine as reference. "
+        "Each case is solved exactly by min-max (H, U and the most loaded leg: the peak force "
+        "the remaining legs need), checked against the force bounds (feasible; else the first "
+        "infeasible sample and the least violation [N]) and, on request, solved by the "
+        "penalty or the constrained form within the bounds. Writes faults.csv, faults.md, "
+        "faults.png (H of each failure on the layout) and summary.json into --out DIR. "
+        + _ENGINE_HELP)
+    f.add_argument("--modules", metavar="MxN", help="layout, e.g. 2x2 (default: the config "
+                   "file's, else 1x2)")
+    f.add_argument("--lower", help="lower force bound [N], scalar or per leg (comma-separated); "
+                   "default -3000")
+    f.add_argument("--upper", help="upper force bound [N], scalar or per leg; default 3000")
+    f.add_argument("--methods", default=None, metavar="LIST",
+                   help="comma-separated: minmax (always), penalty, constrained")
+    f.add_argument("--w", type=number(0.0), default=None, help="penalty weight (default 500)")
+    f.add_argument("--horizon", choices=["trajectory", "step"], default=None,
+                   help="penalty horizon (default trajectory)")
+    f.add_argument("--max-mutation", type=number(0.0, strict=True), default=None, metavar="K",
+                   help="K [N] of the constrained form")
+    f.add_argument("--only", choices=["leg", "module"], default=None,
+                   help="only single-leg or only module failures")
+    _add_common(f, "faults")
+    f.set_defaults(func=run_faults)
+
+    s = studies.add_parser(
+        "sizing", help="layouts x payload x speed x K: min-max and constrained H against a "
+        "rating",
+        description="A grid over layouts, payload mass (inertia scaled with it), a trajectory "
+        "speed factor (the same poses in 1/s of the time) and the mutation bound K. Each cell "
+        "reports the exact min-max H and the constrained H (min H s.t. U_t <= K), and whether "
+        "each is within the actuator rating. Writes sizing.csv, sizing.md, "
+        "sizing_feasibility.png, sizing_peak.png and summary.json into --out DIR. "
+        + _ENGINE_HELP)
+    s.add_argument("--layouts", default=None, metavar="LIST",
+                   help="comma-separated layouts (default 1x2,2x2,2x3)")
+    s.add_argument("--payload", default=None, metavar="LIST",
+                   help="comma-separated payload masses [kg] (default 1000)")
+    s.add_argument("--speed", default=None, metavar="LIST",
+                   help="comma-separated speed factors (default 1)")
+    s.add_argument("--max-mutation", default=None, metavar="LIST",
+                   help="comma-separated values of K [N] (default 3)")
+    s.add_argument("--rating", type=number(0.0, strict=True), default=None, metavar="F",
+                   help="actuator rating [N] (default 3000)")
+    _add_common(s, "sizing")
+    s.set_defaults(func=run_sizing)
+    return p
+
+
+# ----------------------------------------------------------------------------- helpers
+def _numbers(text: str, option: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+    return vals
+
+
+def _file_section(args, section: str) -> tuple[dict, dict]:
+    if args.study is None:
+        return {}, {}
+    from studies.studyfile import StudyFileError, load_study_file
+
+    try:
+        data = load_study_file(args.study)
+    except StudyFileError as err:
+        raise UsageError(f"--study {err}") from err
+    return data.get(section, {}), data.get("engine", {})
+
+
+def _pick(cli, file: dict, key: str, default=None):
+    return cli if cli is not None else file.get(key, default)
+
+
+def _trajectory(args, spec: dict):
+    from dynamics import paper_trajectory, read_trajectory_csv
+
+    path = _pick(args.trajectory, spec, "trajectory")
+    traj = read_trajectory_csv(path) if path else paper_trajectory()
+    samples = _pick(args.samples, spec, "samples")
+    return traj.resample(samples) if samples else traj
+
+
+def _engine(args, engine: dict) -> dict:
+    scheduler = _pick(args.scheduler, engine, "scheduler")
+    workers = _pick(args.workers, engine, "workers")
+    if scheduler is not None and workers is not None:
+        raise UsageError("--workers applies to the embedded cluster, not to --scheduler")
+    return {"scheduler": scheduler, "n_workers": workers, "limit": args.limit,
+            "verbose": bool(getattr(args, "verbose", False))}
+
+
+def _out_dir(args, suite: str):
+    from pathlib import Path
+
+    out = Path(args.out) if args.out else Path.cwd() / "mcpm-study" / suite
+    check_output_dir(str(out))
+    return out
+
+
+class _Display:
+    """Progress of a study on stderr: a bar with the total and the ETA on a terminal, a
+    timestamped line per case otherwise."""
+
+    def __init__(self, desc: str):
+        from benchmarks.common import usable_terminal
+
+        self.desc = desc
+        self.bar = None
+        self.terminal = usable_terminal(sys.stderr)
+        self.t0 = time.perf_counter()
+        self.first = None
+
+    def __call__(self, ev) -> None:
+        if self.first is None:
+            self.first = ev
+            if self.terminal and ev.total > ev.done:
+                from tqdm.auto import tqdm
+
+                self.bar = tqdm(desc=self.desc, total=ev.total, initial=ev.done, unit="case",
+                                file=sys.stderr, dynamic_ncols=True, leave=True)
+            elif ev.done:
+                self._line(f"{ev.done}/{ev.total} cases from the cache")
+            return
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{ev.label}{'' if ev.ok else ' FAILED'}"
+                                     f"{f', {ev.failed} failed' if ev.failed else ''}")
+            self.bar.update(1)
+            return
+        computed = ev.done - self.first.done
+        elapsed = time.perf_counter() - self.t0
+        eta = elapsed / computed * (ev.total - ev.done) if computed else 0.0
+        self._line(f"{ev.done}/{ev.total} {ev.label} {'ok' if ev.ok else 'FAILED'} "
+                   f"(ETA {_clock(eta)})")
+
+    def _line(self, text: str) -> None:
+        stamp = time.strftime("%H:%M:%S")
+        print(f"[{stamp} +{_clock(time.perf_counter() - self.t0)}] {text}", file=sys.stderr,
+              flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _clock(seconds: float) -> str:
+    seconds = max(int(seconds), 0)
+    h, rest = divmod(seconds, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+def _run(desc: str, func, **engine):
+    display = _Display(desc)
+    try:
+        return func(progress=display, **engine)
+    finally:
+        display.close()
+
+
+def _finish(result, out, write) -> int:
+    e = result.engine
+    if not e.complete:
+        missing = sum(1 for o in e.outcomes if o is None)
+        print(f"stopped after {e.computed} computed cases ({e.cached} from the cache); "
+              f"{missing} to go: rerun the same command to resume", file=sys.stderr)
+        return 0
+    for p in write(result, out):
+        print(f"wrote    {p}", file=sys.stderr)
+    print(f"cases    {len(result.rows)}: {e.computed} computed on {e.n_workers} workers "
+          f"in {e.wall_time:.1f} s, {e.cached} from the cache, {e.failed} failed")
+    for o in e.outcomes:
+        if o is not None and not o.ok:
+            print(f"failed   {o.label}: {o.error}")
+    return 1 if e.failed else 0
+
+
+def _value_error(func):
+    try:
+        return func()
+    except ValueError as err:
+        from allocator import AllocationError
+        from dynamics import DynamicsError
+
+        if isinstance(err, (DynamicsError, AllocationError)):
+            raise
+        raise UsageError(str(err)) from err
+
+
+# ----------------------------------------------------------------------------- faults
+def run_faults(args) -> int:
+    """``mcpm study faults``."""
+    from .common import build_model, leg_array
+
+    spec, engine = _file_section(args, "faults")
+    out = _out_dir(args, "faults")
+    eng = _engine(args, engine)
+    methods = (args.methods.split(",") if args.methods is not None
+               else spec.get("methods", ["minmax"]))
+    methods = [m.strip() for m in methods]
+    bad = [m for m in methods if m not in ("minmax", "penalty", "constrained")]
+    if bad:
+        raise UsageError(f"--methods: unknown {bad[0]!r}; one of minmax, penalty, constrained")
+    K = _pick(args.max_mutation, spec, "max_mutation")
+    if "constrained" in methods and K is None:
+        raise UsageError("--methods constrained needs --max-mutation K")
+    if K is not None and "constrained" not in methods:
+        raise UsageError("--max-mutation applies to --methods constrained")
+    w = _pick(args.w, spec, "w")
+    horizon = _pick(args.horizon, spec, "horizon")
+    if (w is not None or horizon is not None) and "penalty" not in methods:
+        raise UsageError(f"--{'w' if w is not None else 'horizon'} applies to --methods "
+                         f"penalty")
+    args.modules = _pick(args.modules, spec, "modules")
+    args.config = _pick(args.config, spec, "config")
+    model = build_model(args)
+    traj = _trajectory(args, spec)
+    n = model.n_legs
+
+    def bound(cli, key, default):
+        if cli is not None:
+            return leg_array(cli, n, key)
+        value = spec.get(key, default)
+        if isinstance(value, list):
+            return leg_array(",".join(repr(float(v)) for v in value), n, key)
+        return float(value)
+
+    lower, upper = bound(args.lower, "lower", -3000.0), bound(args.upper, "upper", 3000.0)
+    kinds = ((args.only,) if args.only else tuple(spec.get("kinds", ("leg", "module"))))
+    from studies.faults import FaultStudy, run_fault_study
+    from studies.report import write_fault_report
+
+    study = _value_error(lambda: FaultStudy(
+        model, traj, lower=lower, upper=upper, methods=tuple(methods),
+        w=500.0 if w is None else float(w), horizon=horizon or "trajectory",
+        max_mutation=None if K is None else float(K), kinds=kinds))
+    result = _run(f"faults {model.rows}x{model.cols}", lambda **kw: _value_error(
+        lambda: run_fault_study(study, out / "cache", **kw)), **eng)
+    code = _finish(result, out, write_fault_report)
+    if result.engine.complete:
+        for what, r in (("single-leg", result.worst_leg), ("module", result.worst_module)):
+            if r is not None:
+                feas = ("feasible" if r["feasible"] else
+                        f"infeasible from sample {r['first_infeasible_sample']}, least "
+                        f"violation {r['least_violation_N']:.2f} N")
+                print(f"worst {what} failure: {r['case']}: H = {r['H_N']:.2f} N on "
+                      f"{r['most_loaded']} ({feas})")
+    return code
+
+
+# ----------------------------------------------------------------------------- sizing
+def run_sizing(args) -> int:
+    """``mcpm study sizing``."""
+    from dynamics import parse_layout
+
+    from .common import build_model
+
+    spec, engine = _file_section(args, "sizing")
+    out = _out_dir(args, "sizing")
+    eng = _engine(args, engine)
+    layouts = (args.layouts.split(",") if args.layouts is not None
+               else spec.get("layouts", ["1x2", "2x2", "2x3"]))
+    layouts = [parse_layout(v.strip()) for v in layouts]
+    payload = (_numbers(args.payload, "--payload") if args.payload is not None
+               else spec.get("payload_kg", [1000.0]))
+    speed = (_numbers(args.speed, "--speed") if args.speed is not None
+             else spec.get("speed", [1.0]))
+    K = (_numbers(args.max_mutation, "--max-mutation") if args.max_mutation is not None
+         else spec.get("max_mutation", [3.0]))
+    rating = _pick(args.rating, spec, "rating", 3000.0)
+    args.modules = None
+    args.config = _pick(args.config, spec, "config")
+    model = build_model(args)
+    traj = _trajectory(args, spec)
+    from studies.report import write_sizing_report
+    from studies.sizing import SizingStudy, run_sizing_study
+
+    try:
+        study = SizingStudy(model, traj, layouts=tuple(layouts), payload_kg=tuple(payload),
+                            speed=tuple(speed), max_mutation=tuple(K), rating=rating)
+    except ValueError as err:
+        name = {"payload_kg": "--payload", "max_mutation": "--max-mutation"}
+        key, _, rest = str(err).partition(":")
+        raise UsageError(f"{name.get(key, '--' + key)}:{rest}") from err
+    result = _run("sizing", lambda **kw: run_sizing_study(study, out / "cache", **kw), **eng)
+    return _finish(result, out, write_sizing_report)
