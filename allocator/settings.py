@@ -80,6 +80,13 @@ class Settings:
     once the gap is under 1e-3."""
     ipm_stage1_refine: int = 3
     """Refinement steps of every stage-1 direction (stage 1 carries the certificate)."""
+    ipm_certified_stop: bool = True
+    """Stop each trajectory stage's IPM as soon as its certified gap (a valid dual bound from
+    the iterate's multipliers against its forces) is within ``gap_tol``; ``False`` stops on the
+    IPM's own gap and residuals at ``ipm_tol``."""
+    ipm_certify_below: float = 1e-4
+    """Relative gap of the IPM's iterate below which a caller's certificate test is asked at
+    every iteration (the whole-trajectory stages stop as soon as their certified gap holds)."""
     ipm_penalty_raises: int = 2
     """Re-solves, each with a 100x penalty, when an exact-penalty slack does not vanish."""
     kernels: str = "auto"
@@ -98,7 +105,7 @@ class Settings:
 
     def __post_init__(self):
         positive = ("gap_tol", "stage2_tolerance", "stage2_penalty", "ipm_tol", "ipm_dual_tol",
-                    "ipm_delta", "lp_tol", "parallel_memory_fraction")
+                    "ipm_delta", "lp_tol", "parallel_memory_fraction", "ipm_certify_below")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0):

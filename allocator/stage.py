@@ -25,13 +25,13 @@ from .formulations.staged import (
     staged_forces,
     trajectory_dual_bound,
 )
-from .metrics import penalty_values
+from .metrics import mutation, peak_force, penalty_values
 from .problem import AllocationProblem
 from .result import Status
 from .settings import TRAJECTORY_SOLVERS, Settings
 
-__all__ = ["TRAJECTORY_SOLVERS", "TrajectoryObjective", "StageResult", "solve_stage"]
-
+__all__ = ["TRAJECTORY_SOLVERS", "TrajectoryObjective", "StageResult", "solve_stage",
+           "certified_gap"]
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,8 @@ class StageResult:
         slp, sol = self._staged
         bounds = []
         if sol.lam is not None and slp.legs is not None:
-            bounds.append(trajectory_dual_bound(self._problem, slp, sol.lam, cap))
+            bounds.append(trajectory_dual_bound(self._problem, slp, sol.lam, cap,
+                                                reference=peak_force(self.forces)))
         if sol.certified:
             d = float(sol.dual_objective)
             bounds.append(d if cap is None else d - T * self.penalty * cap)
@@ -180,8 +181,11 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
         kw["primal_tol"] = tol / max(1.0, objective.w)
     # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
     # multipliers suffices, without the IPM's projection to exact dual feasibility
+    check = _certificate(problem, objective, slp, stage, settings) \
+        if settings.ipm_certified_stop else None
     sol = solve_staged(slp, settings, tol=tol, delta=delta, certify=stage == 1,
-                       callback=callback, stop=stop, **kw)
+                       callback=callback, stop=stop, certificate=check,
+                       certificate_tol=settings.gap_tol, **kw)
     common = dict(status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
                   build_time=build_time, tight_primal=tight_primal, penalty=penalty)
     if sol.status == Status.INFEASIBLE:
@@ -193,6 +197,42 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
     forces = staged_forces(problem, slp, sol.y)
     return StageResult(forces, global_value=float(sol.s) * slp.force_scale, _problem=problem,
                        _staged=(slp, sol), **common)
+
+
+def certified_gap(problem: AllocationProblem, objective: TrajectoryObjective, slp: StagedLP,
+                  stage: int, y: np.ndarray, lam: np.ndarray, tol: float) -> float:
+    """Certified relative gap of an IPM iterate ``(y, lam)`` of one stage (``inf`` if its
+    forces break a limit by more than ``tol`` times the force scale).
+
+    Stage 1: ``V`` of the forces against the bound from ``lam``. Stage 2: ``sum_t V_t`` against
+    the least ``sum_t V_t`` of all forces whose ``V`` is at most theirs.
+    """
+    F = staged_forces(problem, slp, y)
+    fs = problem.force_scale
+    excess = max(problem.bound_violation(F), problem.mutation_violation(F))
+    if objective.kind == "constrained" and F.shape[0] > 1:
+        excess = max(excess, float(mutation(F).max()) - objective.max_mutation)
+    if not excess <= tol * fs:
+        return np.inf
+    V_t = objective.values(F)
+    ref = peak_force(F)
+    if stage == 1:
+        V = float(V_t.max())
+        lb = trajectory_dual_bound(problem, slp, lam, reference=ref)
+    else:
+        V = float(V_t.sum())
+        lb = trajectory_dual_bound(problem, slp, lam, cap=float(V_t.max()), reference=ref)
+    return (V - lb) / max(abs(V), 1.0)
+
+
+def _certificate(problem, objective, slp, stage, settings):
+    """The IPM's stop test: the stage's certified gap at ``settings.gap_tol``."""
+    tol = settings.gap_tol
+
+    def check(y, s, lam) -> float:
+        return certified_gap(problem, objective, slp, stage, y, lam, tol)
+
+    return check
 
 
 def _solve_direct(problem, objective, stage, solver, settings, cap, penalty) -> StageResult:

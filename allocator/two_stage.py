@@ -176,7 +176,7 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
     dual1 = one.bound
     gap1 = (V2 - dual1) / max(abs(V2), 1.0)
     sum_V = float(V_t.sum())
-    dual2 = res.lower_bound(cap)
+    dual2 = res.lower_bound(V2)  # over every force history whose V is at most theirs
     gap2 = (sum_V - dual2) / max(abs(sum_V), 1.0) if dual2 is not None else float("nan")
     _log.info("%s trajectory (%s): V=%.6f bound=%.6f gap=%.2e; stage 2 sum=%.6f gap=%.2e",
               objective.kind, solver, V2, dual1, gap1, sum_V, gap2)

@@ -196,10 +196,22 @@ def test_stage2_within_its_cap_is_not_resolved_for_a_residual_excess(monkeypatch
     prob = synthetic_problem(T=20, n=12, seed=6)
     w = 100.0
 
+    V1 = []
+
     def nudged(args, kw, res):
-        if _stage_of(args) == 2:
-            return dataclasses.replace(res, forces=_push_worst_peak(prob, res.forces, w, 1e-10))
-        return res
+        V_t = peak_force(res.forces) + w * mutation(res.forces)
+        if _stage_of(args) == 1:
+            V1.append(float(V_t.max()))
+            return res
+        # just above the cap (the smallest push by powers of 2 from 1e-12 that breaks it), far
+        # below the gap tolerance
+        cap = V1[-1] * (1 + SEQUENTIAL.stage2_tolerance)
+        rel = 1e-12
+        while True:
+            F = _push_worst_peak(prob, res.forces, w, rel)
+            if (peak_force(F) + w * mutation(F)).max() > cap:
+                return dataclasses.replace(res, forces=F)
+            rel *= 2
 
     _wrap_stage(monkeypatch, nudged)
     a = allocate(prob, "penalty", w=w, horizon="trajectory", settings=SEQUENTIAL)

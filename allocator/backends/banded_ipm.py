@@ -632,6 +632,8 @@ def solve_staged(
     certify: bool = True,
     callback: Callable[[int, float, float, float], None] | None = None,
     stop: threading.Event | None = None,
+    certificate: Callable[[np.ndarray, float, np.ndarray], float] | None = None,
+    certificate_tol: float | None = None,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -675,6 +677,14 @@ def solve_staged(
     stop : threading.Event, optional
         Checked before every iteration; once set, the solve raises
         :class:`~allocator.errors.SolveCancelled` (within one iteration).
+    certificate : callable, optional
+        ``certificate(y, s, lam) -> float``: the iterate's gap as certified by the caller
+        (e.g. a valid dual bound from ``lam`` against the objective of the forces of ``y``).
+        Asked once the relative gap is below ``settings.ipm_certify_below``; when it is at
+        most ``certificate_tol`` (default ``tol``) the solve stops there with ``OPTIMAL``.
+        It then decides the stop instead of ``tol``: the IPM runs on until it stalls or
+        reaches the iteration limit, and returns the iterate with the smallest certified gap
+        (with the usual status of that iterate).
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -699,6 +709,8 @@ def solve_staged(
         certify=certify,
         callback=callback,
         stop=stop,
+        certificate=certificate,
+        certificate_tol=certificate_tol,
     )
     t0 = time.perf_counter()
     its = 0
@@ -717,8 +729,10 @@ def solve_staged(
 
 def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: float | None,
                 max_iter: int, delta: float, refine: int | None, refine_gap: float | None,
-                certify: bool, callback, stop=None) -> StagedSolution:
+                certify: bool, callback, stop=None, certificate=None,
+                certificate_tol=None) -> StagedSolution:
     """One interior-point solve (see :func:`solve_staged`)."""
+    certificate_tol = tol if certificate_tol is None else certificate_tol
     n_correctors = settings.ipm_correctors
     dual_tol = settings.ipm_dual_tol
     step_fraction = settings.ipm_step_fraction
@@ -739,6 +753,7 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
     floors = (settings.ipm_refine_floor * e_norm, settings.ipm_refine_floor * c_norm)
     status, it = Status.MAX_ITER, 0
     best: dict | None = None  # the iterate with the smallest max(gap, pres, dres)
+    certified_best: dict | None = None  # the iterate with the smallest certified gap
     stall = 0
     pres_hist: list[float] = []
     try:
@@ -775,7 +790,17 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                 stall = 0
             else:
                 stall += 1
-            if gap <= tol and pres <= ptol and dres <= dual_tol:
+            if certificate is not None and gap <= settings.ipm_certify_below:
+                cgap = certificate(y, s, lam)
+                log.debug("    certified gap %.2e", cgap)
+                if certified_best is None or cgap < certified_best["cgap"]:
+                    certified_best = dict(merit=merit, y=y, s=s, w=w, lam=lam, gap=gap,
+                                          pres=pres, dres=dres, it=it, cgap=cgap)
+                if cgap <= certificate_tol:
+                    status = Status.OPTIMAL
+                    best = certified_best
+                    break
+            elif certificate is None and gap <= tol and pres <= ptol and dres <= dual_tol:
                 status = Status.OPTIMAL
                 break
             if _primal_infeasible(op, lam, e, c_norm):
@@ -811,6 +836,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
         status = Status.NUMERICAL_ERROR
     if status in (Status.INFEASIBLE, Status.UNBOUNDED) or best is None:
         return _finish(slp, t0, status, it, None, -np.inf, False)
+    if certified_best is not None and np.isfinite(certified_best["cgap"]):
+        best = certified_best  # the caller's certificate ranks the iterates
     if status != Status.OPTIMAL:
         ok = best["gap"] <= tol and best["pres"] <= ptol and best["dres"] <= dual_tol
         status = Status.OPTIMAL if ok else status

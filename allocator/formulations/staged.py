@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bound import Multipliers, trajectory_bound
 from ..problem import AllocationProblem
 from .program import LinearProgram
 
@@ -31,9 +32,17 @@ __all__ = [
     "build_penalty_trajectory",
     "build_constrained_trajectory",
     "staged_forces",
+    "staged_multipliers",
+    "trajectory_dual_bound",
+    "ROLES",
 ]
 
 _PAD_RHS = 1.0  # right-hand side of an all-zero padding row (always satisfied)
+
+ROLES = {"force": 1, "mutation": 2, "limit": 3, "mutation_limit": 4}
+"""What the multiplier of a leg row weighs (``meta["roles"]``, one code per row; 0 for rows
+without a leg): the force charged at ``H_t``, its change charged at ``U_t``, the force at its
+bound, its change at the per-leg mutation bound (``K`` in the constrained form)."""
 
 
 @dataclass(frozen=True)
@@ -247,10 +256,13 @@ class _Rows:
         self.leg: list[np.ndarray] = []
         self.a: list[np.ndarray] = []
         self.b: list[np.ndarray] = []
+        self.role: list[np.ndarray] = []
 
-    def add(self, Gq, e, Fq=None, g=None, leg=None, a=None, b=None) -> None:
-        """Add rows; ``leg``/``a``/``b`` describe their ``x`` parts (see LegStructure)."""
+    def add(self, Gq, e, Fq=None, g=None, leg=None, a=None, b=None, role: int = 0) -> None:
+        """Add rows; ``leg``/``a``/``b`` describe their ``x`` parts (see LegStructure),
+        ``role`` what their multipliers weigh (see :data:`ROLES`)."""
         k = e.shape[1]
+        self.role.append(np.full(k, role))
         self.G.append(Gq)
         self.F.append(np.zeros((self.T, k, self.nq)) if Fq is None else Fq)
         self.g.append(np.zeros((self.T, k)) if g is None else g)
@@ -267,7 +279,7 @@ class _Rows:
             np.concatenate(self.a, axis=1),
             np.concatenate(self.b, axis=1),
         )
-        return (*cat, legs)
+        return (*cat, legs, np.concatenate(self.role))
 
 
 def _pad(rows: np.ndarray, Gq: np.ndarray, e: np.ndarray, a, b=None):
@@ -292,7 +304,8 @@ def _force_rows(rows: _Rows, c2, C1, nq: int, col: int) -> None:
     for sign in (1.0, -1.0):
         Gq = np.zeros((T, n, nq))
         Gq[:, :, col] = -1.0
-        rows.add(Gq, -sign * c2, leg=np.arange(n), a=np.full((T, n), sign))
+        rows.add(Gq, -sign * c2, leg=np.arange(n), a=np.full((T, n), sign),
+                 role=ROLES["force"])
 
 
 def _difference_rows(
@@ -316,7 +329,8 @@ def _difference_rows(
         pad = ~np.isfinite(e)
         pad[0] = True
         e = _pad(pad, Gq, e, a, b)
-        rows.add(Gq, e, leg=np.arange(n), a=a, b=b)
+        role = ROLES["mutation"] if u_col is not None else ROLES["mutation_limit"]
+        rows.add(Gq, e, leg=np.arange(n), a=a, b=b, role=role)
 
 
 def _bound_rows(rows: _Rows, problem: AllocationProblem, c2, C1, nq: int, fs: float) -> None:
@@ -332,7 +346,7 @@ def _bound_rows(rows: _Rows, problem: AllocationProblem, c2, C1, nq: int, fs: fl
         e = sign * (lim[:, legs] / fs - c2[:, legs])
         a = np.full((T, legs.size), sign)
         e = _pad(~np.isfinite(e), Gq, e, a)
-        rows.add(Gq, e, leg=legs, a=a)
+        rows.add(Gq, e, leg=legs, a=a, role=ROLES["limit"])
 
 
 def _mutation_bound(problem: AllocationProblem, K: float | None, fs: float):
@@ -499,7 +513,7 @@ def build_penalty_trajectory(
         if has_u:
             c[:, u_col] = w / T
     c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
-    Gq, Fq, g, e, legs = rows.stack(C1)
+    Gq, Fq, g, e, legs, roles = rows.stack(C1)
     meta = {
         "stage2": form,
         "kind": "penalty",
@@ -510,6 +524,7 @@ def build_penalty_trajectory(
         "u_col": u_col,
         "exact_penalty": form == "soft",
         "cap_scaled": None if cap is None else cap / fs,
+        "roles": roles,
     }
     return StagedLP(Gq, Fq, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
 
@@ -568,7 +583,7 @@ def build_constrained_trajectory(
     if stage == 2:
         c[:, h_col] = 1.0 / T
     c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
-    Gq, Fq, g, e, legs = rows.stack(C1)
+    Gq, Fq, g, e, legs, roles = rows.stack(C1)
     meta = {
         "stage2": form,
         "kind": "constrained",
@@ -579,6 +594,7 @@ def build_constrained_trajectory(
         "u_col": None,
         "exact_penalty": form == "soft",
         "cap_scaled": None if cap is None else cap / fs,
+        "roles": roles,
     }
     return StagedLP(Gq, Fq, g, e, c, c_glob, obj_scale, fs, m, meta, legs)
 
@@ -593,91 +609,46 @@ def staged_forces(problem: AllocationProblem, slp: StagedLP, y: np.ndarray) -> n
     return problem.least_norm + slp.force_scale * np.einsum("tnm,tm->tn", problem.null_basis, x)
 
 
-def trajectory_dual_bound(problem: AllocationProblem, slp: StagedLP, lam: np.ndarray,
-                          cap: float | None = None) -> float:
-    r"""A valid lower bound [N] built from (any) row multipliers by weak duality.
+def staged_multipliers(problem: AllocationProblem, slp: StagedLP,
+                       lam: np.ndarray) -> Multipliers:
+    """Force-space weights (:class:`~allocator.bound.Multipliers`) of row multipliers ``lam``
+    (T, r) of a leg-structured :class:`StagedLP`, sorted by row role (:data:`ROLES`).
 
-    Collect the multipliers into signed per-leg weights: ``A_t`` on the forces
-    :math:`\tau_t` (peak-force and bound rows) and ``B_t`` on the differences
-    :math:`\Delta\tau_t` (mutation rows), then project ``A_t`` so that
-    :math:`\nu_t = A_t + B_t - B_{t+1} \in \operatorname{range} J_t^\top`
-    (:math:`A_t \leftarrow A_t - C_{1,t} C_{1,t}^\top \nu_t`). Summation by parts gives, for
-    every force history satisfying the dynamics,
-
-    .. math::
-        \sum_t A_t\cdot\tau_t + B_t\cdot\Delta\tau_t = \sum_t \nu_t \cdot \tau_t
-        = \sum_t \nu_t \cdot C_{2,t} =: \kappa ,
-
-    a constant, while :math:`|A_t\cdot\tau_t| \le \|A_t\|_1 H_t` and
-    :math:`|B_t\cdot\Delta\tau_t| \le \|B_t\|_1 U_t`. Hence, with
-    :math:`\gamma_t = \max(\|A_t\|_1, \|B_t\|_1 / w)`:
-
-    * penalty, stage 1: :math:`V \ge |\kappa| / \sum_t \gamma_t`;
-    * constrained (:math:`U_t \le K`), stage 1:
-      :math:`H \ge (|\kappa| - \sum_t \|B_t\|_{1,K}) / \sum_t \|A_t\|_1`;
-    * stage 2 (``cap`` given): the least :math:`\sum_t V_t` (or :math:`\sum_t H_t`) with
-      :math:`\sum_t \gamma_t V_t \ge |\kappa|` and :math:`0 \le V_t \le` cap (a fractional
-      knapsack, solved greedily).
-
-    The bound holds whatever the multipliers (it ignores force bounds, which can only raise
-    the optimum); good multipliers make it tight. Costs :math:`O(T n m)`.
+    Negative entries of ``lam`` are clipped at 0 (the rows are inequalities).
     """
     legs = slp.legs
-    if legs is None:
+    roles = slp.meta.get("roles")
+    if legs is None or roles is None:
         raise ValueError("the StagedLP carries no leg structure")
     lam = np.maximum(np.asarray(lam, dtype=float), 0.0)
-    T, r = lam.shape
-    n = problem.n_forces
-    fs = slp.force_scale
+    T, n = problem.n_samples, problem.n_forces
     leg = np.asarray(legs.leg)
-    rows = np.flatnonzero(leg >= 0)
-    la = lam[:, rows] * legs.a[:, rows]
-    is_diff = np.any(legs.b[:, rows] != 0, axis=0)
-    A = np.zeros((T, n))
-    B = np.zeros((T, n))
-    for sel, target in ((~is_diff, A), (is_diff, B)):
-        cols = leg[rows[sel]]
-        vals = la[:, sel]
-        for j in range(cols.size):  # rows per leg are few: a loop over row kinds, not samples
-            target[:, cols[j]] += vals[:, j]
-    B[0] = 0.0
+    out = {}
+    for name, code in ROLES.items():
+        sel = np.flatnonzero((roles == code) & (leg >= 0))
+        if sel.size == 0:
+            out[name] = None
+            continue
+        acc = np.zeros((T, n))
+        vals = lam[:, sel] * legs.a[:, sel]
+        for j, k in enumerate(leg[sel]):  # a few rows per leg and role: a loop over rows
+            acc[:, k] += vals[:, j]
+        out[name] = acc
+    force = out.pop("force")
+    return Multipliers(np.zeros((T, n)) if force is None else force, **out)
+
+
+def trajectory_dual_bound(problem: AllocationProblem, slp: StagedLP, lam: np.ndarray,
+                          cap: float | None = None,
+                          reference: np.ndarray | None = None) -> float:
+    r"""A valid lower bound [N] from (any) row multipliers ``lam`` of ``slp``, by weak duality.
+
+    Stage 1 (``cap=None``): on ``V`` (penalty form) or ``H`` (constrained form); stage 2: on
+    :math:`\sum_t V_t` (or :math:`\sum_t H_t`) with every ``V_t <= cap`` [N]. See
+    :func:`allocator.bound.trajectory_bound` (also for ``reference``, the peak forces
+    ``H_t`` (T,) [N] of the forces being certified); costs :math:`O(T n m)`.
+    """
+    mult = staged_multipliers(problem, slp, lam)
     kind = slp.meta.get("kind")
-    w = float(slp.meta.get("w") or 0.0)
-    if kind == "penalty" and w == 0.0:
-        B[:] = 0.0
-    C1 = problem.null_basis
-    c2 = problem.least_norm / fs
-    nu = A + B
-    nu[:-1] -= B[1:]
-    A = A - np.einsum("tnm,tm->tn", C1, np.einsum("tnm,tn->tm", C1, nu))
-    kappa = float(np.sum(A * c2))
-    kappa += float(np.sum(B[1:] * (c2[1:] - c2[:-1])))
-    kappa = abs(kappa)
-    a1 = np.abs(A).sum(axis=1)
-    if kind == "penalty":
-        gamma = np.maximum(a1, np.abs(B).sum(axis=1) / w) if w > 0 else a1
-        budget = kappa
-    else:
-        K = float(slp.meta["K"])
-        lim = np.full((T, n), K / fs if np.isfinite(K) else np.inf)
-        if problem.max_mutation is not None:
-            lim = np.minimum(lim, problem.max_mutation / fs)
-        with np.errstate(invalid="ignore"):
-            used = np.where(B[1:] != 0, np.abs(B[1:]) * lim[1:], 0.0)
-        budget = kappa - float(used.sum())
-        gamma = a1
-    if cap is None:
-        total = float(gamma.sum())
-        return budget / total * fs if total > 0 else -np.inf
-    # stage 2: least sum of V_t in [0, cap] with sum gamma_t V_t >= budget
-    if budget <= 0:
-        return 0.0
-    capn = cap / fs
-    order = np.argsort(-gamma)
-    g = gamma[order]
-    filled = np.cumsum(g * capn)
-    k = int(np.searchsorted(filled, budget))
-    if k >= g.size:
-        return np.inf  # infeasible: cannot happen for a feasible cap
-    prev = filled[k - 1] if k > 0 else 0.0
-    return (k * capn + (budget - prev) / g[k]) * fs if g[k] > 0 else np.inf
+    return trajectory_bound(problem, kind, mult, w=float(slp.meta.get("w") or 0.0),
+                            max_mutation=slp.meta.get("K"), cap=cap, reference=reference)
