@@ -35,7 +35,8 @@ import numpy as np
 from .cases import array_digest, case_key, settings_dict
 from .engine import EngineReport, Task, run_cases
 
-__all__ = ["FaultCase", "FaultStudy", "FaultStudyResult", "fault_cases", "solve_fault_case",
+__all__ = ["FaultCase", "FaultStudy", "FaultStudyResult", "fault_cases", "fault_forces",
+           "solve_fault_case",
            "run_fault_study", "FAULT_METHODS", "FAULT_COLUMNS"]
 
 _log = logging.getLogger(__name__)
@@ -262,6 +263,35 @@ def _solve_method(sh: _Shared, method: str, J, live, labels) -> dict:
     return out
 
 
+def fault_forces(J, b, failed, settings=None):
+    """The min-max forces of the legs that remain when ``failed`` are passive, without bounds.
+
+    Parameters
+    ----------
+    J : (T, 6, n)
+    b : (T, 6) [N, N·m]
+    failed : sequence of int
+        Indices (0-based) of the passive legs.
+    settings : allocator.Settings, optional
+
+    Returns
+    -------
+    forces : (T, n) [N]
+        Every leg's force; exactly 0 in the columns of ``failed``.
+    allocation : allocator.Allocation
+        The min-max allocation of the remaining legs (``J`` without the failed columns).
+    """
+    from allocator import AllocationProblem, allocate
+
+    n = J.shape[2]
+    live = np.setdiff1d(np.arange(n), np.asarray(failed, dtype=int))
+    res = allocate(AllocationProblem(np.ascontiguousarray(J[:, :, live]), b), "minmax",
+                   settings=settings)
+    F = np.zeros((J.shape[0], n))
+    F[:, live] = res.forces
+    return F, res
+
+
 def solve_fault_case(case: FaultCase, shared: _Shared) -> dict:
     """Solve one failure exactly; returns its row (JSON data, see the module docstring).
 
@@ -269,14 +299,10 @@ def solve_fault_case(case: FaultCase, shared: _Shared) -> dict:
     :class:`allocator.InvalidProblemError` when fewer than 6 legs remain); the engine reports
     it as a failed case.
     """
-    from allocator import AllocationProblem, allocate
-
     n = len(shared.labels)
     live = np.setdiff1d(np.arange(n), np.asarray(case.failed, dtype=int))
     J = np.ascontiguousarray(shared.J[:, :, live])
-    minmax = allocate(AllocationProblem(J, shared.b), "minmax", settings=shared.settings)
-    F = np.zeros((J.shape[0], n))
-    F[:, live] = minmax.forces
+    F, minmax = fault_forces(shared.J, shared.b, case.failed, shared.settings)
     H, U, leg, t_peak = _peak(F, shared.labels)
     viol = _least_violation(shared, live, J, minmax)
     tol = 1e-7 * max(float(np.abs(minmax.forces).max()), 1.0)
