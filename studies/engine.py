@@ -230,6 +230,7 @@ def _quiet_dask(verbose: bool):
     """Dask's loggers at ERROR (WARNING with ``verbose``) for the duration, and the worker
     processes' environment: one BLAS/OpenMP thread, the same logging level."""
     import dask
+    import distributed  # noqa: F401 - its defaults must be in dask's config before set()
 
     level = "warning" if verbose else "error"
     names = ("distributed", "distributed.worker", "distributed.scheduler", "distributed.nanny",
@@ -273,7 +274,7 @@ def _client(scheduler: str | None, client, n_workers: int, verbose: bool):
     c = None
     try:
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, scheduler_port=0,
+                               dashboard_address=":0", scheduler_port=0,
                                silence_logs=logging.WARNING if verbose else logging.ERROR)
         c = Client(cluster)
         yield c, n_workers, "local"

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from _study_setup import local_client, small_model, small_trajectory
+
 from allocator import AllocationProblem, InfeasibleError, allocate, mutation
 from allocator.feasibility import least_bound_violation
 from dynamics import inverse_dynamics
