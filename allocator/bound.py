@@ -87,7 +87,7 @@ def _zeros_like(a, shape):
 
 def bound_terms(problem: AllocationProblem, kind: str, mult: Multipliers, *, w: float = 0.0,
                 max_mutation: float | None = None,
-                reference: np.ndarray | None = None) -> BoundTerms:
+                price: float | np.ndarray | None = None) -> BoundTerms:
     r"""Budget and sample weights of the bound (see the module docstring), in :math:`O(T n m)`.
 
     Parameters
@@ -100,10 +100,11 @@ def bound_terms(problem: AllocationProblem, kind: str, mult: Multipliers, *, w: 
         ``mult.mutation`` is charged at the per-leg bound if there is one, else at ``H``.
     max_mutation : float or None [N]
         ``K`` (``kind="constrained"``), combined with ``problem.max_mutation`` by the minimum.
-    reference : (T,) [N], optional
-        Peak forces ``H_t`` of a force history near the optimum (e.g. the one being
-        certified). A weight on a force with a finite bound is then charged at the bound only
-        where that is cheaper than at ``reference_t``; either choice is valid.
+    price : float or (T,) [N], optional
+        What one unit of ``gamma_t`` is expected to cost the bound: ``V`` of a force history
+        near the optimum (in stage 2 too: a large ``gamma_t`` is charged at the cap). A weight on a force with a finite
+        bound is then charged at the bound only where that is cheaper than at ``price_t``;
+        without it, always at the bound. Either choice is valid.
     """
     T, n = problem.n_samples, problem.n_forces
     a = np.array(mult.force, dtype=float)
@@ -155,9 +156,10 @@ def bound_terms(problem: AllocationProblem, kind: str, mult: Multipliers, *, w: 
     lo = np.full((T, n), -np.inf) if problem.lower is None else problem.lower
     at = np.where(rho > 0, up, np.where(rho < 0, lo, 0.0))
     charged = np.isfinite(at)
-    if reference is not None:
+    if price is not None:
+        cost = np.broadcast_to(np.asarray(price, dtype=float), (T,))[:, None]
         with np.errstate(invalid="ignore"):
-            charged &= rho * at <= np.abs(rho) * np.asarray(reference, dtype=float)[:, None]
+            charged &= rho * at <= np.abs(rho) * cost
     phi = float(np.sum(np.where(charged, rho * np.where(charged, at, 0.0), 0.0)))
     a = a + np.where(charged, 0.0, rho)
     if lim_mut is not None:
@@ -173,7 +175,7 @@ def bound_terms(problem: AllocationProblem, kind: str, mult: Multipliers, *, w: 
 
 def trajectory_bound(problem: AllocationProblem, kind: str, mult: Multipliers, *,
                      w: float = 0.0, max_mutation: float | None = None,
-                     cap: float | None = None, reference: np.ndarray | None = None) -> float:
+                     cap: float | None = None, price: float | np.ndarray | None = None) -> float:
     r"""Valid lower bound [N] from any multipliers (``-inf`` if they say nothing).
 
     * ``cap=None`` (stage 1): on ``V = max_t (H_t + w U_t)`` (penalty form), or on ``H`` under
@@ -183,10 +185,10 @@ def trajectory_bound(problem: AllocationProblem, kind: str, mult: Multipliers, *
       :math:`\sum_t \gamma_t V_t \ge \kappa - \Phi` (a fractional knapsack, solved greedily).
 
     The bound holds for any multipliers, whatever their sign or accuracy; the sign of the whole
-    set is chosen for the larger bound. ``reference`` (T,) [N]: see :func:`bound_terms`.
+    set is chosen for the larger bound. ``price`` [N]: see :func:`bound_terms`.
     Costs :math:`O(T n m)`.
     """
-    kw = dict(w=w, max_mutation=max_mutation, reference=reference)
+    kw = dict(w=w, max_mutation=max_mutation, price=price)
     terms = bound_terms(problem, kind, mult, **kw)
     neg = bound_terms(problem, kind, mult.scaled(-1.0), **kw)
     return max(_from_terms(terms, cap), _from_terms(neg, cap))

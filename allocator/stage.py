@@ -25,7 +25,7 @@ from .formulations.staged import (
     staged_forces,
     trajectory_dual_bound,
 )
-from .metrics import mutation, peak_force, penalty_values
+from .metrics import mutation, penalty_values
 from .problem import AllocationProblem
 from .result import Status
 from .settings import TRAJECTORY_SOLVERS, Settings
@@ -115,8 +115,9 @@ class StageResult:
         slp, sol = self._staged
         bounds = []
         if sol.lam is not None and slp.legs is not None:
+            V_t = penalty_values(self.forces, float(slp.meta.get("w") or 0.0))
             bounds.append(trajectory_dual_bound(self._problem, slp, sol.lam, cap,
-                                                reference=peak_force(self.forces)))
+                                                price=float(V_t.max())))
         if sol.certified:
             d = float(sol.dual_objective)
             bounds.append(d if cap is None else d - T * self.penalty * cap)
@@ -185,7 +186,9 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
         if settings.ipm_certified_stop else None
     sol = solve_staged(slp, settings, tol=tol, delta=delta, certify=stage == 1,
                        callback=callback, stop=stop, certificate=check,
-                       certificate_tol=settings.gap_tol, **kw)
+                       certificate_tol=settings.gap_tol,
+                       # stage 2 must also hold S at the stage-1 value: the IPM's own test
+                       certificate_alone=stage == 1, **kw)
     common = dict(status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
                   build_time=build_time, tight_primal=tight_primal, penalty=penalty)
     if sol.status == Status.INFEASIBLE:
@@ -215,13 +218,13 @@ def certified_gap(problem: AllocationProblem, objective: TrajectoryObjective, sl
     if not excess <= tol * fs:
         return np.inf
     V_t = objective.values(F)
-    ref = peak_force(F)
     if stage == 1:
         V = float(V_t.max())
-        lb = trajectory_dual_bound(problem, slp, lam, reference=ref)
+        lb = trajectory_dual_bound(problem, slp, lam, price=V)
     else:
         V = float(V_t.sum())
-        lb = trajectory_dual_bound(problem, slp, lam, cap=float(V_t.max()), reference=ref)
+        lb = trajectory_dual_bound(problem, slp, lam, cap=float(V_t.max()),
+                                   price=float(V_t.max()))
     return (V - lb) / max(abs(V), 1.0)
 
 

@@ -634,6 +634,7 @@ def solve_staged(
     stop: threading.Event | None = None,
     certificate: Callable[[np.ndarray, float, np.ndarray], float] | None = None,
     certificate_tol: float | None = None,
+    certificate_alone: bool = True,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -684,7 +685,9 @@ def solve_staged(
         most ``certificate_tol`` (default ``tol``) the solve stops there with ``OPTIMAL``.
         It then decides the stop instead of ``tol``: the IPM runs on until it stalls or
         reaches the iteration limit, and returns the iterate with the smallest certified gap
-        (with the usual status of that iterate).
+        (with the usual status of that iterate). ``certificate_alone=False`` stops only where
+        the IPM's own test at ``tol`` holds as well (for a certificate that does not cover
+        everything the caller needs of the iterate).
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -711,6 +714,7 @@ def solve_staged(
         stop=stop,
         certificate=certificate,
         certificate_tol=certificate_tol,
+        certificate_alone=certificate_alone,
     )
     t0 = time.perf_counter()
     its = 0
@@ -730,7 +734,7 @@ def solve_staged(
 def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: float | None,
                 max_iter: int, delta: float, refine: int | None, refine_gap: float | None,
                 certify: bool, callback, stop=None, certificate=None,
-                certificate_tol=None) -> StagedSolution:
+                certificate_tol=None, certificate_alone=True) -> StagedSolution:
     """One interior-point solve (see :func:`solve_staged`)."""
     certificate_tol = tol if certificate_tol is None else certificate_tol
     n_correctors = settings.ipm_correctors
@@ -796,7 +800,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                 if certified_best is None or cgap < certified_best["cgap"]:
                     certified_best = dict(merit=merit, y=y, s=s, w=w, lam=lam, gap=gap,
                                           pres=pres, dres=dres, it=it, cgap=cgap)
-                if cgap <= certificate_tol:
+                converged = gap <= tol and pres <= ptol and dres <= dual_tol
+                if cgap <= certificate_tol and (certificate_alone or converged):
                     status = Status.OPTIMAL
                     best = certified_best
                     break
@@ -836,8 +841,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
         status = Status.NUMERICAL_ERROR
     if status in (Status.INFEASIBLE, Status.UNBOUNDED) or best is None:
         return _finish(slp, t0, status, it, None, -np.inf, False)
-    if certified_best is not None and np.isfinite(certified_best["cgap"]):
-        best = certified_best  # the caller's certificate ranks the iterates
+    if certified_best is not None and certified_best["cgap"] <= certificate_tol:
+        best = certified_best  # certified by the caller, though the IPM's own test failed
     if status != Status.OPTIMAL:
         ok = best["gap"] <= tol and best["pres"] <= ptol and best["dres"] <= dual_tol
         status = Status.OPTIMAL if ok else status

@@ -640,15 +640,15 @@ def staged_multipliers(problem: AllocationProblem, slp: StagedLP,
 
 def trajectory_dual_bound(problem: AllocationProblem, slp: StagedLP, lam: np.ndarray,
                           cap: float | None = None,
-                          reference: np.ndarray | None = None) -> float:
+                          price: float | np.ndarray | None = None) -> float:
     r"""A valid lower bound [N] from (any) row multipliers ``lam`` of ``slp``, by weak duality.
 
     Stage 1 (``cap=None``): on ``V`` (penalty form) or ``H`` (constrained form); stage 2: on
     :math:`\sum_t V_t` (or :math:`\sum_t H_t`) with every ``V_t <= cap`` [N]. See
-    :func:`allocator.bound.trajectory_bound` (also for ``reference``, the peak forces
-    ``H_t`` (T,) [N] of the forces being certified); costs :math:`O(T n m)`.
+    :func:`allocator.bound.trajectory_bound` (also for ``price`` [N]: ``V``, or ``V_t`` in
+    stage 2, of the forces being certified); costs :math:`O(T n m)`.
     """
     mult = staged_multipliers(problem, slp, lam)
     kind = slp.meta.get("kind")
     return trajectory_bound(problem, kind, mult, w=float(slp.meta.get("w") or 0.0),
-                            max_mutation=slp.meta.get("K"), cap=cap, reference=reference)
+                            max_mutation=slp.meta.get("K"), cap=cap, price=price)
