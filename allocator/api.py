@@ -180,11 +180,24 @@ def _least_norm(problem: AllocationProblem, solver, settings: Settings) -> Alloc
     return Allocation(**{**res.__dict__, "method": "least_norm"})
 
 
+def _to_gap(problem, method, horizon, w, solver, settings, gap) -> Allocation:
+    if method != "penalty" or horizon != "trajectory" or solver not in (None, "ipm"):
+        raise InvalidProblemError("gap", "applies to method='penalty' with "
+                                  "horizon='trajectory' and the banded IPM only")
+    if isinstance(gap, bool) or not isinstance(gap, int | float) or \
+            not settings.gap_tol <= gap < 1:
+        raise InvalidProblemError("gap", f"must be a number in [{settings.gap_tol:g}, 1), "
+                                  f"got {gap!r}")
+    from .coarse import solve_to_gap
+
+    return solve_to_gap(problem, w, float(gap), settings)
+
+
 def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 0.0,
              horizon: str = "step", max_mutation: float | None = None, solver: str | None = None,
              optimizer: str = "exact", seed: int | None = None, pso_options=None,
              settings: Settings | None = None, progress: bool | None = None,
-             **family) -> Allocation:
+             gap: float | None = None, **family) -> Allocation:
     """Allocate leg forces along a trajectory.
 
     Every argument applies to some methods only; one given to a method it does not apply to
@@ -225,6 +238,12 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         Show progress bars on stderr (default: when stderr is a terminal) where there are
         any: the PSO's samples, or, for the trajectory horizon with ``"ipm"``, each stage's
         interior-point iterations with their relative gap.
+    gap : float, optional
+        ``penalty`` with horizon ``trajectory`` and the banded IPM: a target relative gap
+        (``gap_tol <= gap < 1``) for long trajectories. Returns exactly feasible forces with a
+        certified gap at most ``gap`` (stage 1 only, no tie-break), from coarse relaxations
+        of the trajectory (:mod:`allocator.coarse`), at a cost that grows about linearly
+        in ``T``.
     **family
         ``aggregate``, ``force_norm``, ``mutation_norm`` for ``method="family"``.
 
@@ -255,6 +274,9 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
     w = _check_w(w)
     _check_applicable(method, w, horizon, max_mutation, solver, optimizer, seed, pso_options,
                       settings, family)
+    if gap is not None and optimizer == "pso":
+        raise InvalidProblemError("gap", "applies to the exact trajectory solve, not "
+                                  "optimizer='pso'")
     if optimizer == "pso":
         from .pso import pso_penalty_step
 
@@ -265,6 +287,8 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         return _least_norm(problem, solver, settings)
     if method == "minmax":
         return step_allocation(problem, 0.0, solver, settings, "minmax")
+    if gap is not None:
+        return _to_gap(problem, method, horizon, w, solver, settings, gap)
     if method == "penalty":
         if horizon == "step":
             return step_allocation(problem, w, solver, settings, "penalty")

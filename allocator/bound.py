@@ -102,9 +102,9 @@ def bound_terms(problem: AllocationProblem, kind: str, mult: Multipliers, *, w: 
         ``K`` (``kind="constrained"``), combined with ``problem.max_mutation`` by the minimum.
     price : float or (T,) [N], optional
         What one unit of ``gamma_t`` is expected to cost the bound: ``V`` of a force history
-        near the optimum (in stage 2 too: a large ``gamma_t`` is charged at the cap). A weight on a force with a finite
-        bound is then charged at the bound only where that is cheaper than at ``price_t``;
-        without it, always at the bound. Either choice is valid.
+        near the optimum (in stage 2 too: a large ``gamma_t`` is charged at the cap). A weight
+        on a force with a finite bound is then charged at the bound only where that is
+        cheaper than at ``price_t``; without it, always at the bound. Either choice is valid.
     """
     T, n = problem.n_samples, problem.n_forces
     a = np.array(mult.force, dtype=float)

@@ -54,6 +54,10 @@ class Settings:
     single_blas_thread_in_parallel: bool = True
     """While the stages run in two threads, limit the BLAS pools to one thread each."""
 
+    coarse_samples: int = 4000
+    """Target-gap trajectories (``allocate(..., gap=...)``): samples of the first coarse
+    relaxation (its stride is ``ceil(T / coarse_samples)``, halved until the gap holds)."""
+
     # -- banded interior-point method
     ipm_tol: float = 1e-9
     """Relative gap and primal residual at which the banded IPM stops."""
@@ -110,8 +114,8 @@ class Settings:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0):
                 raise ValueError(f"Settings.{name} must be a number > 0, got {v!r}")
-        for name in ("stage2_penalty_samples", "ipm_max_iter", "ipm_max_iter_samples",
-                     "blas_min_block"):
+        for name in ("stage2_penalty_samples", "coarse_samples", "ipm_max_iter",
+                     "ipm_max_iter_samples", "blas_min_block"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"Settings.{name} must be an integer >= 1, got {v!r}")

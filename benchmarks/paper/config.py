@@ -38,6 +38,10 @@ METHOD_LABELS = {
 
 GROWTH_GAP_TOL = 1e-7
 """Certified gap required of the trajectory rows of the growth study: the library default."""
+FAST_GAP = 1e-4
+"""Target gap of the growth study's ``fast`` rows (``allocate(..., gap=FAST_GAP)``)."""
+COARSE_SAMPLES = 4000
+"""Samples of the single coarse relaxation of the growth study's ``coarse`` rows."""
 
 
 @dataclass(frozen=True)
@@ -87,7 +91,7 @@ class BenchmarkConfig:
     linprog_timeout_s: float = 60.0
     step_backend_layout: str = "2x2"
     growth_T_layout: str = "2x2"
-    growth_T: tuple = (628, 10_000, 100_000)
+    growth_T: tuple = (628, 10_000, 30_000, 100_000)
     growth_layouts: tuple = ("1x2", "2x2", "3x3", "4x4", "6x6")
     growth_budget_s: float = 260.0
     growth_case_timeout_s: float = 150.0

@@ -24,7 +24,7 @@ from ..common import (
     run_in_subprocess,
     timed,
 )
-from .config import GROWTH_GAP_TOL, BenchmarkConfig
+from .config import COARSE_SAMPLES, FAST_GAP, GROWTH_GAP_TOL, BenchmarkConfig
 from .reports import growth_markdown
 
 __all__ = ["MEMORY_NOTE", "growth_case", "growth_cases", "run_growth", "estimate",
@@ -46,18 +46,32 @@ def growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
 
     kw = ({"solver": "ipm", "settings": Settings(gap_tol=GROWTH_GAP_TOL), "progress": False}
           if horizon == "trajectory" else {})
+    if horizon == "fast":  # the target-gap mode: coarse relaxations, stage 1 only
+        kw = {"gap": FAST_GAP}
+    hz = "trajectory" if horizon in ("fast", "coarse") else horizon
     t0 = time.perf_counter()
-    allocate(load_problem(layout, prefix=8), "penalty", w=w, horizon=horizon, **kw)
+    allocate(load_problem(layout, prefix=8), "penalty", w=w, horizon=hz, **kw)
     t_warm = time.perf_counter() - t0
     base = maxrss_mb()
     prob, t_build = timed(load_problem, layout, T)
-    a, t_solve = timed(allocate, prob, "penalty", w=w, horizon=horizon, **kw)
+    if horizon == "coarse":  # one coarse relaxation of COARSE_SAMPLES samples, certified
+        from allocator.coarse import solve_coarse
+
+        stride = math.ceil(T / COARSE_SAMPLES)
+        a, t_solve = timed(solve_coarse, prob, w, stride, Settings(gap_tol=FAST_GAP))
+        a.info["stride"] = stride
+    else:
+        a, t_solve = timed(allocate, prob, "penalty", w=w, horizon=hz, **kw)
     report = a.trajectory
+    if horizon in ("fast", "coarse"):
+        its = f"stride {a.info['stride']}: {a.info['iterations']}"
+    else:
+        its = (None if report is None
+               else f"{report.stage1.iterations}+{report.stage2.iterations}")
     return {"layout": layout, "T": T, "horizon": horizon, "n": prob.J.shape[2],
             "build_s": t_build, "solve_s": t_solve, "peak_rss_delta_mb": maxrss_mb() - base,
             "H": a.H, "U": a.U, "V": a.V, "gap": a.gap, "solver": a.solver,
-            "iterations": (None if report is None
-                           else f"{report.stage1.iterations}+{report.stage2.iterations}"),
+            "iterations": its,
             "parallel_stages": None if report is None else report.parallel_stages,
             "warmup_s": t_warm}
 
@@ -107,10 +121,13 @@ def estimate(done: dict, horizon: str, T: int, n: int) -> dict | None:
 
 def growth_cases(cfg: BenchmarkConfig) -> list[tuple[str, int, str]]:
     """``(layout, T, horizon)`` of every growth case of ``cfg``, in the order they are run:
-    the lengths of ``cfg.growth_T_layout``, then the layouts at T = 628."""
+    the lengths of ``cfg.growth_T_layout``, then the layouts at T = 628. Horizons: ``step``,
+    ``trajectory`` (exact, both stages), ``fast`` (``allocate(..., gap=FAST_GAP)``) and, for
+    the lengths, ``coarse`` (one relaxation of ``COARSE_SAMPLES`` samples, certified)."""
     tl = cfg.growth_T_layout
-    cases = [(tl, T, hz) for T in cfg.growth_T for hz in ("step", "trajectory")]
-    cases += [(lay, 628, hz) for lay in cfg.growth_layouts for hz in ("step", "trajectory")
+    hzs = ("step", "trajectory", "fast")
+    cases = [(tl, T, hz) for T in cfg.growth_T for hz in hzs + ("coarse",)]
+    cases += [(lay, 628, hz) for lay in cfg.growth_layouts for hz in hzs
               if lay != tl or 628 not in cfg.growth_T]
     return cases
 

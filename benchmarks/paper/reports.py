@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common import machine_markdown
-from .config import GROWTH_GAP_TOL, METHOD_LABELS
+from .config import COARSE_SAMPLES, FAST_GAP, GROWTH_GAP_TOL, METHOD_LABELS
 
 __all__ = ["results_markdown", "performance_markdown", "growth_markdown", "write_csv",
            "write_findings"]
@@ -142,7 +142,12 @@ def growth_markdown(summary: dict) -> str:
             "(banded IPM, both stages). Trajectory T > 628: the paper trajectory resampled "
             "(`paper_trajectory().resample(T)`). Time: build = resampling + inverse dynamics + "
             "problem; solve = `allocate` wall clock. Trajectory rows are certified to a gap of "
-            f"{GROWTH_GAP_TOL:g} (the library default; the gap column shows the gap reached).",
+            f"{GROWTH_GAP_TOL:g} (the library default; the gap column shows the gap reached). "
+            f"Horizon fast: `allocate(..., horizon=\"trajectory\", gap={FAST_GAP:g})`, coarse "
+            "relaxations of the trajectory interpolated onto every sample and certified (stage "
+            "1 only); its iterations column gives the stride kept and that solve's IPM "
+            f"iterations. Horizon coarse: one relaxation on about {COARSE_SAMPLES} samples "
+            "(`allocator.coarse.solve_coarse`), with the gap it certifies.",
             f"Memory: {g['memory']}.",
             _budget_text(g), "",
             "| layout | n | T | horizon | status | build [s] | solve [s] | solve / sample [ms] |"
