@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import os
 
 from threadpoolctl import ThreadpoolController
@@ -42,8 +41,12 @@ def parallel_fits(problem: AllocationProblem, settings: Settings) -> bool:
     return 2.0 * stage_memory(problem) <= settings.parallel_memory_fraction * total
 
 
-@functools.cache
 def blas_controller() -> ThreadpoolController:
-    """The process's BLAS/OpenMP thread pools (found once: the scan of loaded libraries costs
-    milliseconds)."""
+    """The process's BLAS/OpenMP thread pools, scipy's BLAS included.
+
+    numba's compiled kernels load ``scipy.linalg.cython_blas`` when they first run; it is
+    loaded here first so that a limit set before the solve covers its pool too.
+    """
+    import scipy.linalg.cython_blas  # noqa: F401
+
     return ThreadpoolController()

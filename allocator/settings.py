@@ -39,7 +39,7 @@ class Settings:
     stage2_penalty: float = 1000.0
     """Weight ``M`` of the cap slack ``S`` in the exact-penalty stage 2, per
     ``stage2_penalty_samples`` samples (see :meth:`stage2_weight`)."""
-    stage2_penalty_samples: int = 600
+    stage2_penalty_samples: int = 100_000
     """Samples per unit of the stage-2 weight: ``M = stage2_penalty max(1, T / this)``."""
     stage2_penalty_retries: tuple[float, ...] = (10.0, 100.0)
     """Factors by which ``M`` is raised, in turn, while stage 2's ``S`` exceeds the cap."""
@@ -88,6 +88,9 @@ class Settings:
     """Stop each trajectory stage's IPM as soon as its certified gap (a valid dual bound from
     the iterate's multipliers against its forces) is within ``gap_tol``; ``False`` stops on the
     IPM's own gap and residuals at ``ipm_tol``."""
+    ipm_certify_extra: int = 5
+    """Stage 2: iterations the IPM may run on after its own test holds, while it waits for the
+    certified gap to reach ``gap_tol`` (then it stops with what it has; the gap is reported)."""
     ipm_certify_below: float = 1e-4
     """Relative gap of the IPM's iterate below which a caller's certificate test is asked at
     every iteration (the whole-trajectory stages stop as soon as their certified gap holds)."""
@@ -119,7 +122,8 @@ class Settings:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"Settings.{name} must be an integer >= 1, got {v!r}")
-        for name in ("ipm_correctors", "ipm_stage1_refine", "ipm_penalty_raises"):
+        for name in ("ipm_correctors", "ipm_stage1_refine", "ipm_penalty_raises",
+                     "ipm_certify_extra"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"Settings.{name} must be an integer >= 0, got {v!r}")

@@ -687,7 +687,8 @@ def solve_staged(
         reaches the iteration limit, and returns the iterate with the smallest certified gap
         (with the usual status of that iterate). ``certificate_alone=False`` stops only where
         the IPM's own test at ``tol`` holds as well (for a certificate that does not cover
-        everything the caller needs of the iterate).
+        everything the caller needs of the iterate), or ``settings.ipm_certify_extra``
+        iterations after that test first held.
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -758,6 +759,7 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
     status, it = Status.MAX_ITER, 0
     best: dict | None = None  # the iterate with the smallest max(gap, pres, dres)
     certified_best: dict | None = None  # the iterate with the smallest certified gap
+    converged_for = 0  # iterations for which the IPM's own test has held
     stall = 0
     pres_hist: list[float] = []
     try:
@@ -805,6 +807,11 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                     status = Status.OPTIMAL
                     best = certified_best
                     break
+                if converged:
+                    converged_for += 1
+                    if not certificate_alone and converged_for > settings.ipm_certify_extra:
+                        status = Status.OPTIMAL  # the IPM's own test holds; gap reported
+                        break
             elif certificate is None and gap <= tol and pres <= ptol and dres <= dual_tol:
                 status = Status.OPTIMAL
                 break
