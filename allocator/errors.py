@@ -73,7 +73,22 @@ class SolverError(AllocationError):
 
 
 class NotOptimalError(SolverError):
-    """The backend stopped short of a certified optimum (gap or residuals too large)."""
+    """The backend stopped short of a certified optimum (gap or residuals too large).
+
+    Attributes
+    ----------
+    gap : float or None
+        The relative gap that was certified, when forces that satisfy the problem were found.
+    allocation : Allocation or None
+        Those forces, verified, with ``Status.INACCURATE`` and their certificate (the
+        whole-trajectory solve sets it when only the gap misses ``gap_tol``).
+    """
+
+    def __init__(self, solver: str, message: str, status: object = None, *,
+                 gap: float | None = None, allocation: object = None):
+        self.gap = gap
+        self.allocation = allocation
+        super().__init__(solver, message, status)
 
 
 class NumericalError(SolverError):

@@ -172,7 +172,7 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
     F = res.forces
     verify(problem, F, solver, settings.gap_tol)
     if V2 > cap * (1 + settings.gap_tol):
-        raise NotOptimalError(solver, f"stage 2 broke the stage-1 cap: {V2:.10g} > {cap:.10g}")
+        raise _stage2_failed(problem, objective, solver, settings, one, V2, cap, t_start)
     dual1 = one.bound
     gap1 = (V2 - dual1) / max(abs(V2), 1.0)
     sum_V = float(V_t.sum())
@@ -180,9 +180,6 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
     gap2 = (sum_V - dual2) / max(abs(sum_V), 1.0) if dual2 is not None else float("nan")
     _log.info("%s trajectory (%s): V=%.6f bound=%.6f gap=%.2e; stage 2 sum=%.6f gap=%.2e",
               objective.kind, solver, V2, dual1, gap1, sum_V, gap2)
-    if not gap1 <= settings.gap_tol:
-        raise NotOptimalError(solver, f"relative gap {gap1:.2e} exceeds {settings.gap_tol:g} "
-                              f"(V = {V2:.10g} N, dual bound {dual1:.10g} N)")
     r1 = one.result
     report = TrajectoryReport(
         stage1=StageReport(1, V1, dual1, (V1 - dual1) / max(abs(V1), 1.0), r1.iterations,
@@ -201,8 +198,31 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
     # (solves, certification, verification; a parallel stage 2 is built during stage 1)
     build_time = one.build_time + serial_build
     solve_time = time.perf_counter() - t_start - build_time
-    return Allocation(F, objective.kind, solver, Status.OPTIMAL, objective.w, "trajectory", V2,
-                      cert, solve_time, build_time, trajectory=report)
+    certified = gap1 <= settings.gap_tol
+    result = Allocation(F, objective.kind, solver,
+                        Status.OPTIMAL if certified else Status.INACCURATE, objective.w,
+                        "trajectory", V2, cert, solve_time, build_time, trajectory=report)
+    if not certified:
+        raise NotOptimalError(solver, f"relative gap {gap1:.2e} exceeds {settings.gap_tol:g} "
+                              f"(V = {V2:.10g} N, dual bound {dual1:.10g} N)",
+                              gap=float(gap1), allocation=result)
+    return result
+
+
+def _stage2_failed(problem, objective, solver, settings, one: _StageOne, V2, cap,
+                   t_start) -> NotOptimalError:
+    """The error when stage 2 cannot hold the stage-1 cap: it carries stage 1's forces, which
+    are verified and certified for ``V`` but not tie-broken (``Status.INACCURATE``)."""
+    F = one.result.forces
+    verify(problem, F, solver, settings.gap_tol)
+    gap = max((one.value - one.bound) / max(abs(one.value), 1.0), 0.0)
+    cert = Certificate(one.value, float(one.bound), float(gap), f"{solver} dual (stage 1)")
+    elapsed = time.perf_counter() - t_start
+    result = Allocation(F, objective.kind, solver, Status.INACCURATE, objective.w, "trajectory",
+                        one.value, cert, elapsed - one.build_time, one.build_time)
+    return NotOptimalError(solver, f"stage 2 broke the stage-1 cap: {V2:.10g} > {cap:.10g}; "
+                           f"stage 1 alone is certified to a gap of {gap:.2e}", gap=gap,
+                           allocation=result)
 
 
 def _stage_one(problem, objective: TrajectoryObjective, solver: str, settings: Settings,

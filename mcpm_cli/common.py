@@ -100,6 +100,9 @@ def add_allocation_arguments(group, w_help: str) -> None:
                        metavar="K", help="K [N] (constrained)")
     group.add_argument("--solver", default=None, help="backend (step: daqp|highs|clarabel; "
                        "trajectory: ipm|clarabel|highs|linprog; mp with limits: a QP solver)")
+    group.add_argument("--gap", type=number(0.0, strict=True), default=None, metavar="G",
+                       help="penalty, trajectory: stop at a certified relative gap G (at least "
+                       "1e-7) from coarse relaxations; for long trajectories, stage 1 only")
 
 
 def allocation_kwargs(args, method: str, w_default: float = 0.0) -> dict:
@@ -124,6 +127,8 @@ def allocation_kwargs(args, method: str, w_default: float = 0.0) -> dict:
         kw.update(optimizer="pso", seed=0 if args.seed is None else args.seed)
     if args.solver is not None:
         kw["solver"] = args.solver
+    if getattr(args, "gap", None) is not None:
+        kw["gap"] = args.gap
     return kw
 
 
@@ -145,6 +150,9 @@ def _check_applicable(args, method: str, horizon: str, optimizer: str) -> None:
         raise UsageError("--seed applies to --optimizer pso")
     if args.solver is not None and optimizer == "pso":
         raise UsageError("--solver applies to the exact optimizer, not --optimizer pso")
+    if getattr(args, "gap", None) is not None and (method != "penalty" or horizon != "trajectory"
+                                                   or optimizer != "exact"):
+        raise UsageError("--gap applies to --method penalty --horizon trajectory")
 
 
 # ----------------------------------------------------------------------------- files

@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from allocator import AllocationProblem, Settings, allocate
+from allocator import AllocationProblem, Settings, Status, allocate
 from allocator import stage as stage_module
 from allocator.errors import NotOptimalError
 from allocator.metrics import mutation, peak_force
@@ -374,3 +374,35 @@ def test_build_and_solve_times_are_phases_that_add_up_to_the_call():
         assert a.build_time > 0 and a.solve_time > 0
         assert a.build_time + a.solve_time <= wall
         assert a.build_time + a.solve_time >= 0.9 * wall - 0.005
+
+
+@pytest.mark.slow
+def test_constrained_form_near_its_feasibility_edge_is_certified_or_says_what_it_certified(
+        paper_dynamics):
+    """2 x 2 on the paper trajectory with K = 0.1-0.3 N, far below the min-max mutation: each K
+    either gives a certified optimum or a NotOptimalError that carries verified forces, their
+    certified gap and a bound below the optimum (HiGHS for K = 0.2), with no warning."""
+    import warnings
+
+    from allocator.stage import TrajectoryObjective, solve_stage
+
+    dyn = paper_dynamics("2x2", None)
+    J, b = dyn.J, dyn.b
+    prob = AllocationProblem(J, b)
+    for K in (0.1, 0.2, 0.3):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            try:
+                a = allocate(prob, "constrained", max_mutation=K, progress=False)
+                assert a.status == Status.OPTIMAL and a.gap <= 1e-7
+            except NotOptimalError as err:
+                a = err.allocation
+                assert a is not None and a.status == Status.INACCURATE
+                assert err.gap == pytest.approx(a.gap, rel=1e-12) and 0 <= err.gap < 1e-2
+        assert a.U <= K * (1 + 1e-7)
+        assert np.abs(np.einsum("tin,tn->ti", J, a.forces) - b).max() <= 1e-7 * np.abs(b).max()
+        if K == 0.2:
+            ref = solve_stage(prob, TrajectoryObjective("constrained", max_mutation=K), 1,
+                              "highs", Settings())
+            assert a.certificate.bound <= ref.global_value * (1 + 1e-9)
+            assert a.H >= ref.lower_bound() * (1 - 1e-9)
