@@ -9,10 +9,11 @@ module failures on the paper's 628-sample trajectory, bounds +-3000 N) is timed
 * on a running 1-worker and a running 2-worker cluster (``client=``; steady state, the
   cluster's start-up excluded) and end to end with the embedded cluster (start-up included);
 
-for min-max alone (about 0.05 s a case) and with the constrained form at K = 3 N (about
-0.5 s a case). The 6 x 6 estimate uses the measured time of 6 x 6 min-max cases and, for
-the whole-trajectory forms, the measured 6 x 6 trajectory solve of ``mcpm bench growth``
-(``benchmarks/results/growth/growth_full.json``), since one takes about 9 minutes.
+by min-max on the trajectory of 628 samples (about 0.05 s a case) and resampled to 6280
+samples (ten times the work a case). The 6 x 6 estimate uses the measured time of 6 x 6
+min-max cases and, for the whole-trajectory forms, the measured 6 x 6 trajectory solve of
+``mcpm bench growth`` (``benchmarks/results/growth/growth_full.json``): one takes
+about 9 minutes.
 Writes ``results.md``, ``results.csv``, ``results.json`` and ``fig_study_speedup.png``.
 """
 
@@ -32,12 +33,12 @@ _GROWTH = Path(__file__).parent / "results" / "growth" / "growth_full.json"
 _REPEAT = 3
 
 
-def _study(layout: str, methods=("minmax",), K=None):
+def _study(layout: str, samples: int | None = None):
     from dynamics import paper_model, paper_trajectory
     from studies.faults import FaultStudy
 
-    return FaultStudy(paper_model(layout), paper_trajectory(), lower=-3000.0, upper=3000.0,
-                      methods=methods, max_mutation=K)
+    traj = paper_trajectory() if samples is None else paper_trajectory().resample(samples)
+    return FaultStudy(paper_model(layout), traj, lower=-3000.0, upper=3000.0)
 
 
 def _plain_loop(study) -> tuple[float, list[dict]]:
@@ -99,12 +100,37 @@ def _six_by_six_case_times(n_cases: int = 2) -> list[float]:
     return times
 
 
+def _spin(n: int) -> float:
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(n):
+        s += i
+    return time.perf_counter() - t0
+
+
+def _machine_speedup(n: int = 20_000_000) -> float:
+    """Throughput of 2 processes over 1 on a pure-Python loop: what the machine itself
+    gives two workers, with no Dask and no shared data."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(2) as pool:
+        pool.map(_spin, [1000, 1000])
+        t0 = time.perf_counter()
+        pool.map(_spin, [n], chunksize=1)
+        one = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        pool.map(_spin, [n, n], chunksize=1)
+        two = time.perf_counter() - t0
+    return 2 * one / two
+
+
 def _growth_trajectory_6x6() -> float | None:
     try:
         data = json.loads(_GROWTH.read_text())
     except (OSError, ValueError):
         return None
-    for r in data.get("growth", []):
+    for r in data.get("growth", {}).get("cases", []):
         if r.get("layout") == "6x6" and r.get("horizon") == "trajectory" \
                 and r.get("status") == "measured":
             return float(r["build_s"] + r["solve_s"])
@@ -121,10 +147,9 @@ def run_study_benchmark(out_dir=None, progress=True) -> dict:
     cases_2x2 = len(fault_cases(_study("2x2").model))
     rows = []
     with Reporter(progress, total=6) as rep:
-        suites = {"minmax": _study("2x2"),
-                  "minmax+constrained": _study("2x2", ("minmax", "constrained"), 3.0)}
+        suites = {"T=628": _study("2x2"), "T=6280": _study("2x2", 6280)}
         rep("plain loop (warm-up and timing)")
-        _plain_loop(suites["minmax+constrained"])  # warm the kernels' caches
+        _plain_loop(suites["T=628"])  # warm the caches
         loop = {k: min(_plain_loop(s)[0] for _ in range(_REPEAT)) for k, s in suites.items()}
         steady = {}
         startup = {}
@@ -132,7 +157,7 @@ def run_study_benchmark(out_dir=None, progress=True) -> dict:
             rep(f"running cluster of {n} worker(s)")
             cluster, client, startup[n] = _cluster(n)
             try:
-                _engine_time(suites["minmax"], client=client)  # the workers import and warm
+                _engine_time(suites["T=628"], client=client)  # the workers import and warm
                 for k, s in suites.items():
                     steady[(k, n)] = min(_engine_time(s, client=client)
                                          for _ in range(_REPEAT))
@@ -140,16 +165,17 @@ def run_study_benchmark(out_dir=None, progress=True) -> dict:
                 client.close()
                 cluster.close()
         rep("embedded cluster, end to end")
-        end_to_end = {n: _engine_time(suites["minmax+constrained"], n_workers=n)
+        end_to_end = {n: _engine_time(suites["T=6280"], n_workers=n)
                       for n in (1, 2)}
         rep("6 x 6 min-max cases")
         t66 = _six_by_six_case_times(2)
+        machine_speedup = _machine_speedup()
         rep("6 x 6 estimate")
         traj66 = _growth_trajectory_6x6()
         rep.done("bench study: done")
     for k in suites:
         per_case_loop = loop[k] / cases_2x2
-        rows.append({"study": f"2x2 {k}", "cases": cases_2x2, "loop_s": loop[k],
+        rows.append({"study": f"2x2 min-max, {k}", "cases": cases_2x2, "loop_s": loop[k],
                      "loop_per_case_s": per_case_loop,
                      "engine_1w_s": steady[(k, 1)], "engine_2w_s": steady[(k, 2)],
                      "overhead_per_case_s": (steady[(k, 1)] - loop[k]) / cases_2x2,
@@ -168,7 +194,8 @@ def run_study_benchmark(out_dir=None, progress=True) -> dict:
     if traj66 is not None:
         estimate["trajectory"] = {m: wall(traj66, m) for m in (1, 2, 4, 8, 16, 32, 64)}
     summary = {"machine": machine_info(), "rows": rows, "startup_s": startup,
-               "end_to_end_s": end_to_end, "estimate_6x6": estimate}
+               "end_to_end_s": end_to_end, "estimate_6x6": estimate,
+               "machine_speedup_2_processes": machine_speedup}
     _write(out, summary)
     return summary
 
@@ -193,7 +220,8 @@ def _write(out: Path, summary: dict) -> None:
              "`python -m benchmarks.bench_study --out benchmarks/results/study`", "",
              *machine_markdown(summary["machine"]),
              "The 2 x 2 fault study: the intact machine, 24 single-leg and 4 module failures "
-             "(29 cases) on the paper's trajectory (628 samples), bounds +-3000 N. Best of "
+             "(29 cases) on the paper's trajectory (628 samples, and resampled to 6280), "
+             "bounds +-3000 N, min-max. Best of "
              f"{_REPEAT} runs; the engine on a running cluster (start-up excluded), one "
              "thread per worker.", "",
              "| study | cases | plain loop | per case | engine, 1 worker | 2 workers | "
@@ -204,9 +232,12 @@ def _write(out: Path, summary: dict) -> None:
                      f"{r['engine_2w_s']:.2f} s | {r['overhead_per_case_s'] * 1e3:.1f} ms | "
                      f"{r['speedup_2_vs_1']:.2f}x |")
     st, e2e = summary["startup_s"], summary["end_to_end_s"]
-    lines += ["", f"Starting the embedded cluster takes {st[1]:.1f} s (1 worker) and "
+    lines += ["", f"The machine itself: two processes running a pure-Python loop, no Dask, "
+              f"finish {summary['machine_speedup_2_processes']:.2f}x the work of one in the "
+              f"same time. That bounds the speed-up any engine can show here.", "",
+              f"Starting the embedded cluster takes {st[1]:.1f} s (1 worker) and "
               f"{st[2]:.1f} s (2 workers). End to end with it (`run_fault_study(..., "
-              f"n_workers=n)`, min-max + constrained): {e2e[1]:.1f} s on 1 worker, "
+              f"n_workers=n)`, T = 6280): {e2e[1]:.1f} s on 1 worker, "
               f"{e2e[2]:.1f} s on 2.", "",
               "## Full 6 x 6 fault study (216 legs + 36 modules + the intact machine = "
               f"{est['cases']} cases)", "",

@@ -11,6 +11,8 @@
   iterations of the banded IPM and Clarabel against T (:mod:`benchmarks.coupling`).
 * ``robustness``: the whole-trajectory allocation over a sweep of w, K, lengths and windows
   (:mod:`benchmarks.robustness`).
+* ``study``: the fault study on Dask, 2 workers against 1 and against a plain loop, and an
+  estimate of a full 6 x 6 fault study (:mod:`benchmarks.bench_study`).
 
 Each suite writes into ``--out DIR``, by default ``./mcpm-bench/<suite>`` in the current
 directory. Progress goes to stderr: on a terminal a bar with the number of stages, the ETA and
@@ -25,7 +27,7 @@ import argparse
 
 from .common import count, number
 
-__all__ = ["add_parser", "run", "run_growth", "run_coupling", "run_robustness"]
+__all__ = ["add_parser", "run", "run_growth", "run_coupling", "run_robustness", "run_study"]
 
 _OUT_HELP = "output folder (default: ./mcpm-bench/{suite})"
 MIN_COUPLING_LENGTH = 2
@@ -88,7 +90,25 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "Writes robustness.md and robustness.json; exit status 1 if a case is not certified.")
     _add_out(r, "robustness")
     r.set_defaults(func=run_robustness)
+
+    s = suites.add_parser(
+        "study", help="fault studies on Dask: speed-up of 2 workers, per-case overhead, 6 x 6 "
+        "estimate", description="The 2 x 2 fault study as a plain loop and on 1 and 2 Dask "
+        "workers, and an estimate of a full 6 x 6 fault study on one machine and on N "
+        "(benchmarks.bench_study). Writes results.md, results.csv, results.json and "
+        "fig_study_speedup.png.")
+    _add_out(s, "study")
+    s.set_defaults(func=run_study)
     return p
+
+
+def run_study(args) -> int:
+    """``mcpm bench study``."""
+    from benchmarks import bench_study
+
+    _run_suite(args, "bench study", lambda progress: bench_study.run_study_benchmark(
+        args.out, progress=progress))
+    return 0
 
 
 def _progress(desc: str):
