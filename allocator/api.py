@@ -241,9 +241,9 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
     gap : float, optional
         ``penalty`` with horizon ``trajectory`` and the banded IPM: a target relative gap
         (``gap_tol <= gap < 1``) for long trajectories. Returns exactly feasible forces with a
-        certified gap at most ``gap`` (stage 1 only, no tie-break), from coarse relaxations
-        of the trajectory (:mod:`allocator.coarse`), at a cost that grows about linearly
-        in ``T``.
+        certified gap at most ``gap`` (stage 1 only, no tie-break), from coarse problems on
+        every ``k``-th sample, their stride halved until the gap holds
+        (:mod:`allocator.coarse`; ``docs/methods.md`` gives what it costs).
     **family
         ``aggregate``, ``force_norm``, ``mutation_norm`` for ``method="family"``.
 
@@ -283,12 +283,12 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         seed = 0 if seed is None else _check_seed(seed)
         return pso_penalty_step(problem, w, pso_options, seed=seed, progress=progress)
     settings = Settings() if settings is None else settings
+    if gap is not None:
+        return _to_gap(problem, method, horizon, w, solver, settings, gap)
     if method == "least_norm":
         return _least_norm(problem, solver, settings)
     if method == "minmax":
         return step_allocation(problem, 0.0, solver, settings, "minmax")
-    if gap is not None:
-        return _to_gap(problem, method, horizon, w, solver, settings, gap)
     if method == "penalty":
         if horizon == "step":
             return step_allocation(problem, w, solver, settings, "penalty")

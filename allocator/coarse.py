@@ -1,20 +1,32 @@
 r"""Long trajectories to a target gap: a coarse solve, interpolated, projected, certified.
 
-The penalty form over ``T`` samples is solved on every ``k``-th sample (stride ``k``), with
-the penalty ``w / k`` and the per-leg mutation bound ``k D``: a coarse sample's change is the
-sum of ``k`` fine changes, so this *coarse* problem is a relaxation of the fine one. For every
-fine force history ``F``, its subsample is feasible for the coarse problem with
-``H_c + (w / k) U_c <= H + w U`` sample by sample, hence
+The penalty form over ``T`` samples is solved on every ``k``-th sample (stride ``k``) with the
+penalty ``w / k`` and the per-leg mutation bound ``k D`` (a coarse change is the sum of ``k``
+fine ones). Its forces, linearly interpolated onto every sample and projected onto
+:math:`J_t \tau_t = b_t` (least-norm correction), are fine forces: their ``V`` is an upper
+bound on the fine optimum :math:`V^*`.
 
-.. math::  V^*_{coarse} \le V^*_{fine},
+The lower bound comes from the coarse multipliers, through a *shifted* coarse problem that is a
+relaxation of the fine one. For the fine optimum :math:`\tau^*` and a coarse sample ``t_j``
+closing the interval :math:`I_j = (t_{j-1}, t_j]`, with ``s`` the sample of :math:`I_j` of
+largest mutation,
 
-and the coarse stage's certified dual bound is a valid lower bound on the fine optimum. The
-coarse forces, linearly interpolated onto the fine samples and projected onto
-:math:`J_t \tau_t = b_t` (least-norm correction, per sample), are fine forces whose ``V`` is an
-upper bound. Their relative difference is the certified gap. It shrinks with the stride, so
-:func:`solve_to_gap` halves the stride until the gap meets the target; at stride 1 it is the
-exact stage 1 with the IPM stopped at that gap. The cost of a stride is the coarse solve on
-``T / k`` samples plus :math:`O(T)` for the fine forces and the check (``docs/methods.md``).
+.. math::
+    H^*_{t_j} + \tfrac{w}{k} \|\tau^*_{t_j} - \tau^*_{t_{j-1}}\|_\infty
+    \le H^*_{t_j} + w U^*_s \le V^*_s + \sum_{r \in (s, t_j]} U^*_r \le V^* + c_j ,
+    \qquad c_j = \sum_{r \in I_j \setminus \{t_{j-1} + 1\}} \bar U_r ,
+
+because a peak force changes by at most the mutation per sample, and
+:math:`U^*_r \le \bar U_r = (V_{ub} - H^{min}_r) / w` (:math:`H^{min}_r` a certified lower
+bound on the peak force of sample ``r`` alone). So the coarse problem with rows
+:math:`V_{c,j} - c_j \le S` has an optimum at most :math:`V^*`, and weak duality on the
+coarse multipliers bounds it: :math:`V^* \ge (\kappa - \Phi - \sum_j \gamma_j c_j) /
+\sum_j \gamma_j` (:mod:`allocator.bound`). ``H^min`` is computed (per-sample min-max) only
+where the coarse multipliers weigh; elsewhere ``H^min = 0``, which is valid.
+
+:func:`solve_to_gap` halves the stride until the certified gap meets the target; stride 1 is
+the exact stage 1, stopped at that gap. The cost of one stride is the coarse solve on
+``T / k`` samples plus :math:`O(T)` (``docs/methods.md``).
 """
 
 from __future__ import annotations
@@ -25,12 +37,14 @@ import time
 
 import numpy as np
 
+from .bound import bound_terms
 from .errors import InfeasibleError, NotOptimalError
 from .metrics import penalty_values
 from .problem import AllocationProblem
 from .result import Allocation, Certificate, Status
 from .settings import Settings
 from .stage import TrajectoryObjective, solve_stage
+from .step import StepAllocator
 
 __all__ = ["coarse_problem", "interpolate_forces", "solve_coarse", "solve_to_gap"]
 
@@ -44,7 +58,7 @@ def _samples(T: int, stride: int) -> np.ndarray:
 
 def coarse_problem(problem: AllocationProblem, stride: int) -> tuple[AllocationProblem,
                                                                       np.ndarray]:
-    """The relaxation on every ``stride``-th sample (and the last): ``(problem, samples)``.
+    """The coarse problem on every ``stride``-th sample (and the last): ``(problem, samples)``.
 
     Force bounds are those of the kept samples; a per-leg mutation bound ``D`` becomes
     ``stride D`` (the largest sum of ``stride`` fine changes).
@@ -79,11 +93,11 @@ def interpolate_forces(problem: AllocationProblem, samples: np.ndarray,
 
 def solve_coarse(problem: AllocationProblem, w: float, stride: int,
                  settings: Settings | None = None) -> Allocation:
-    """Fine forces from the coarse relaxation at ``stride``, with their certified gap.
+    """Fine forces from the coarse problem at ``stride``, with their certified gap.
 
     Returns an :class:`Allocation` with ``status`` ``OPTIMAL`` when the gap is within
-    ``settings.gap_tol``, else ``INACCURATE``; the certificate's bound is the coarse problem's
-    dual bound, valid for the fine problem.
+    ``settings.gap_tol``, else ``INACCURATE``; the certificate's bound is valid for the fine
+    problem (the shifted relaxation of the module docstring).
     """
     settings = Settings() if settings is None else settings
     t0 = time.perf_counter()
@@ -96,10 +110,49 @@ def solve_coarse(problem: AllocationProblem, w: float, stride: int,
     res = solve_stage(coarse, TrajectoryObjective("penalty", w / stride), 1, "ipm", inner)
     if res.forces is None:
         raise _infeasible(problem)
-    bound = res.lower_bound()
     F = interpolate_forces(problem, idx, res.forces)
-    return _certified(problem, F, w, bound, settings, f"coarse relaxation, stride {stride}",
+    V_ub = float(penalty_values(F, w).max())
+    bound = _fine_bound(problem, coarse, idx, res, w, stride, V_ub, settings)
+    return _certified(problem, F, w, bound, settings, f"shifted coarse problem, stride {stride}",
                       res.iterations, build, time.perf_counter() - t0 - build)
+
+
+def _fine_bound(problem, coarse, idx, res, w, stride, V_ub, settings) -> float:
+    """The lower bound on the fine ``V*`` from the coarse multipliers (module docstring)."""
+    from .formulations.staged import staged_multipliers
+
+    slp, sol = res._staged
+    if sol.lam is None:
+        return -np.inf
+    mult = staged_multipliers(coarse, slp, sol.lam)
+    terms = bound_terms(coarse, "penalty", mult, w=w / stride, price=V_ub)
+    gamma = terms.gamma
+    if not gamma.sum() > 0:
+        return -np.inf
+    T = problem.n_samples
+    # fine samples of the intervals whose coarse sample the multipliers weigh
+    owner = np.repeat(np.arange(idx.size), np.diff(np.r_[-1, idx]))  # coarse j of each sample
+    # elsewhere H_min = 0 (valid): those coarse samples weigh too little to matter
+    weigh = gamma[owner] > 1e-9 * gamma.sum()
+    H_min = np.zeros(T)
+    if weigh.any():
+        # each sample's min-max peak, bounded from below by its LP's dual (certified)
+        alloc = StepAllocator(problem.n_forces, 0.0, force_scale=problem.force_scale,
+                              tol=settings.gap_tol)
+        for t in np.flatnonzero(weigh):
+            H_min[t] = max(alloc.step(problem.J[t], problem.b[t]).bound, 0.0)
+    U_bar = np.maximum(V_ub - H_min, 0.0) / w
+    if problem.max_mutation is not None:
+        U_bar = np.minimum(U_bar, problem.max_mutation.max(axis=1))
+    csum = np.r_[0.0, np.cumsum(U_bar)]
+    c = np.zeros(idx.size)
+    # c_j: U_bar summed over (t_(j-1) + 1, t_j], i.e. samples t_(j-1) + 2 ... t_j
+    c[1:] = csum[idx[1:] + 1] - csum[np.minimum(idx[:-1] + 2, idx[1:] + 1)]
+    # the same multipliers with the opposite sign give a bound too; keep the larger
+    neg = bound_terms(coarse, "penalty", mult.scaled(-1.0), w=w / stride, price=V_ub)
+    out = [(t.budget - float(np.dot(t.gamma, c))) / t.gamma.sum()
+           for t in (terms, neg) if t.gamma.sum() > 0]
+    return max(out)
 
 
 def _infeasible(problem: AllocationProblem) -> InfeasibleError:
@@ -137,7 +190,7 @@ def _certified(problem, F, w, bound, settings, source, iterations, build, solve)
 
 def solve_to_gap(problem: AllocationProblem, w: float, gap: float,
                  settings: Settings | None = None) -> Allocation:
-    """Forces with a certified gap at most ``gap``: coarse relaxations, stride halved until the
+    """Forces with a certified gap at most ``gap``: coarse problems, stride halved until the
     gap holds (stride 1: the exact stage 1 stopped at ``gap``).
 
     The first stride is ``ceil(T / settings.coarse_samples)``.

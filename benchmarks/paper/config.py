@@ -38,10 +38,10 @@ METHOD_LABELS = {
 
 GROWTH_GAP_TOL = 1e-7
 """Certified gap required of the trajectory rows of the growth study: the library default."""
-FAST_GAP = 1e-4
+FAST_GAP = 1e-3
 """Target gap of the growth study's ``fast`` rows (``allocate(..., gap=FAST_GAP)``)."""
 COARSE_SAMPLES = 4000
-"""Samples of the single coarse relaxation of the growth study's ``coarse`` rows."""
+"""Samples of the single coarse problem of the growth study's ``coarse`` rows."""
 
 
 @dataclass(frozen=True)

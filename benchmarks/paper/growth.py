@@ -46,7 +46,7 @@ def growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
 
     kw = ({"solver": "ipm", "settings": Settings(gap_tol=GROWTH_GAP_TOL), "progress": False}
           if horizon == "trajectory" else {})
-    if horizon == "fast":  # the target-gap mode: coarse relaxations, stage 1 only
+    if horizon == "fast":  # the target-gap mode: coarse problems, stage 1 only
         kw = {"gap": FAST_GAP}
     hz = "trajectory" if horizon in ("fast", "coarse") else horizon
     t0 = time.perf_counter()
@@ -54,7 +54,7 @@ def growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
     t_warm = time.perf_counter() - t0
     base = maxrss_mb()
     prob, t_build = timed(load_problem, layout, T)
-    if horizon == "coarse":  # one coarse relaxation of COARSE_SAMPLES samples, certified
+    if horizon == "coarse":  # one coarse problem of COARSE_SAMPLES samples, certified
         from allocator.coarse import solve_coarse
 
         stride = math.ceil(T / COARSE_SAMPLES)
@@ -123,7 +123,7 @@ def growth_cases(cfg: BenchmarkConfig) -> list[tuple[str, int, str]]:
     """``(layout, T, horizon)`` of every growth case of ``cfg``, in the order they are run:
     the lengths of ``cfg.growth_T_layout``, then the layouts at T = 628. Horizons: ``step``,
     ``trajectory`` (exact, both stages), ``fast`` (``allocate(..., gap=FAST_GAP)``) and, for
-    the lengths, ``coarse`` (one relaxation of ``COARSE_SAMPLES`` samples, certified)."""
+    the lengths, ``coarse`` (one coarse problem of ``COARSE_SAMPLES`` samples, certified)."""
     tl = cfg.growth_T_layout
     hzs = ("step", "trajectory", "fast")
     cases = [(tl, T, hz) for T in cfg.growth_T for hz in hzs + ("coarse",)]

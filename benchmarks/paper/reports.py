@@ -143,11 +143,12 @@ def growth_markdown(summary: dict) -> str:
             "(`paper_trajectory().resample(T)`). Time: build = resampling + inverse dynamics + "
             "problem; solve = `allocate` wall clock. Trajectory rows are certified to a gap of "
             f"{GROWTH_GAP_TOL:g} (the library default; the gap column shows the gap reached). "
-            f"Horizon fast: `allocate(..., horizon=\"trajectory\", gap={FAST_GAP:g})`, coarse "
-            "relaxations of the trajectory interpolated onto every sample and certified (stage "
-            "1 only); its iterations column gives the stride kept and that solve's IPM "
-            f"iterations. Horizon coarse: one relaxation on about {COARSE_SAMPLES} samples "
-            "(`allocator.coarse.solve_coarse`), with the gap it certifies.",
+            f"Horizon fast: `allocate(..., horizon=\"trajectory\", gap={FAST_GAP:g})`: coarse "
+            "problems on every k-th sample, interpolated onto every sample and certified by a "
+            "shifted relaxation (stage 1 only; docs/methods.md); its iterations column gives "
+            "the stride kept and that solve's IPM iterations. Horizon coarse: one coarse "
+            f"problem on about {COARSE_SAMPLES} samples (`allocator.coarse.solve_coarse`), "
+            "with the gap it certifies.",
             f"Memory: {g['memory']}.",
             _budget_text(g), "",
             "| layout | n | T | horizon | status | build [s] | solve [s] | solve / sample [ms] |"

@@ -1,0 +1,255 @@
+"""Anchors: the banded IPM against PIQP (multistage KKT solver) and HiGHS's IPM on the same LP.
+
+Usage::
+
+    python -m benchmarks.bench_anchors [--lengths 628 2000 10000] [--timeout 600]
+        [--out benchmarks/results/anchors]
+
+Stage 1 of the penalty form (2 x 2, the paper trajectory resampled to each length,
+``w = 500``), solved three ways, each case in a fresh process:
+
+* the banded IPM (``allocator.stage.solve_stage``, null-space form, certified stop);
+* PIQP on the sparse direct form (forces as variables, ``J_t tau_t = b_t`` as equalities),
+  columns and rows ordered sample by sample so that its ``sparse_multistage`` KKT solver finds
+  the block-tridiagonal structure with the global scalar as an arrow (and, beside it, its
+  general ``sparse_ldlt``);
+* HiGHS's interpolating IPM on the same direct form, with crossover off and on (presolve on,
+  its default thread count).
+
+Every solver's answer is certified the same way: its forces are projected onto
+``J_t tau_t = b_t`` (least-norm correction per sample), their ``V`` is the upper bound, and the
+lower bound is :func:`allocator.bound.trajectory_bound` of the solver's own multipliers (rows
+of the equalities, the force rows and the mutation rows; the relative sign of the equality
+multipliers is tried both ways, each a valid bound). Writes ``anchors.md`` and
+``anchors.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from .common import Reporter, json_default, machine_info, prepare_out_dir, run_in_subprocess
+
+W = 500.0
+SOLVERS = ("banded-ipm", "piqp-multistage", "piqp-ldlt", "highs-ipm", "highs-ipm-crossover")
+
+
+def _problem(T: int):
+    from allocator import AllocationProblem
+    from dynamics import inverse_dynamics, paper_model, paper_trajectory
+
+    traj = paper_trajectory() if T == 628 else paper_trajectory().resample(T)
+    d = inverse_dynamics(paper_model("2x2"), traj)
+    return AllocationProblem(d.J, d.b)
+
+
+def _certify(problem, F, y, force_duals, mutation_duals):
+    """Certified gap of forces ``F`` (T, n) [N] with multipliers from a direct-form solve."""
+    import numpy as np
+
+    from allocator.bound import Multipliers, trajectory_bound
+    from allocator.coarse import interpolate_forces
+    from allocator.metrics import penalty_values
+
+    T = problem.n_samples
+    F = interpolate_forces(problem, np.arange(T), F)  # only the projection onto J F = b
+    V = float(penalty_values(F, W).max())
+    lb = -np.inf
+    if force_duals is not None:
+        for sy in (1.0, -1.0):
+            mult = Multipliers(force_duals, mutation_duals, dynamics=None if y is None
+                               else sy * y)
+            lb = max(lb, trajectory_bound(problem, "penalty", mult, w=W, price=V))
+    return V, lb, (V - lb) / V
+
+
+def _direct_parts(lp, T, n):
+    """Column and row orders by sample, and the row blocks of the direct penalty LP."""
+    import numpy as np
+
+    nt = T * n
+    stage_of_col = np.empty(lp.c.size, dtype=int)
+    stage_of_col[:nt] = np.repeat(np.arange(T), n)
+    stage_of_col[nt:nt + T] = np.arange(T)
+    stage_of_col[nt + T:nt + 2 * T] = np.arange(T)
+    stage_of_col[-1] = T  # the global scalar last (the arrow)
+    cols = np.argsort(stage_of_col, kind="stable")
+    A = lp.A_ub.tocsr()
+    row_stage = np.array([stage_of_col[A.indices[A.indptr[i]:A.indptr[i + 1]]].max()
+                          if A.indptr[i + 1] > A.indptr[i] else 0 for i in range(A.shape[0])])
+    # the coupling rows h_t + v_t - s <= 0 touch s: order them by their sample instead
+    coupling = slice(A.shape[0] - T, A.shape[0])
+    row_stage[coupling] = np.arange(T)
+    rows = np.argsort(row_stage, kind="stable")
+    return cols, rows
+
+
+def _split_duals(lam, T, n):
+    """Force-row and mutation-row weights (T, n) from the inequality duals (original order)."""
+    import numpy as np
+
+    nt = T * n
+    a = (lam[:nt] - lam[nt:2 * nt]).reshape(T, n)
+    m = (T - 1) * n
+    beta = np.zeros((T, n))
+    beta[1:] = (lam[2 * nt:2 * nt + m] - lam[2 * nt + m:2 * nt + 2 * m]).reshape(T - 1, n)
+    return a, beta
+
+
+def anchor_case(T: int, solver: str) -> dict:
+    """One solve in a fresh process: time, iterations, certified gap."""
+    import numpy as np
+
+    from allocator import Settings
+
+    problem = _problem(T)
+    n = problem.n_forces
+    fs = problem.force_scale
+    if solver == "banded-ipm":
+        from allocator import AllocationProblem
+        from allocator.stage import TrajectoryObjective, solve_stage
+
+        # the compiled kernels load once per process: on 8 samples first, not timed
+        solve_stage(AllocationProblem(problem.J[:8], problem.b[:8]),
+                    TrajectoryObjective("penalty", W), 1, "ipm", Settings())
+        t0 = time.perf_counter()
+        res = solve_stage(problem, TrajectoryObjective("penalty", W), 1, "ipm", Settings())
+        elapsed = time.perf_counter() - t0
+        V = float(TrajectoryObjective("penalty", W).values(res.forces).max())
+        lb = res.lower_bound()
+        return {"T": T, "solver": solver, "time_s": elapsed, "iterations": res.iterations,
+                "V": V, "bound": lb, "gap": (V - lb) / V, "status": res.status.value}
+    from allocator.formulations.direct import build_direct_trajectory
+
+    lp = build_direct_trajectory(problem, "penalty", w=W, stage=1)
+    cols, rows = _direct_parts(lp, T, n)
+    inv_cols = np.empty_like(cols)
+    inv_cols[cols] = np.arange(cols.size)
+    if solver.startswith("piqp"):
+        import piqp
+        import scipy.sparse as sp
+
+        N = lp.c.size
+        s = piqp.SparseSolver()
+        s.settings.kkt_solver = (piqp.KKTSolver.sparse_multistage if solver.endswith("multistage")
+                                 else piqp.KKTSolver.sparse_ldlt)
+        s.settings.eps_abs = 1e-9
+        s.settings.eps_rel = 1e-10
+        s.settings.max_iter = 500
+        G = lp.A_ub.tocsr()[rows][:, cols].tocsc()
+        A = lp.A_eq.tocsc()[:, cols]
+        t0 = time.perf_counter()
+        s.setup(sp.csc_matrix((N, N)), lp.c[cols], A, lp.b_eq, G, None, lp.b_ub[rows],
+                lp.lb[cols], lp.ub[cols])
+        status = s.solve()
+        elapsed = time.perf_counter() - t0
+        x = np.asarray(s.result.x)[inv_cols]
+        z = np.empty(rows.size)
+        z[rows] = np.asarray(s.result.z_u) - np.asarray(s.result.z_l)
+        y = np.asarray(s.result.y).reshape(T, 6)
+        its = int(s.result.info.iter)
+        status = str(status)
+    else:
+        import highspy
+
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("solver", "ipm")
+        h.setOptionValue("run_crossover", "on" if solver.endswith("crossover") else "off")
+        h.setOptionValue("ipm_optimality_tolerance", 1e-10)
+        h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+        import scipy.sparse as sp
+
+        M = sp.vstack([lp.A_eq, lp.A_ub]).tocsr()[:, cols].tocsr()
+        inf = highspy.kHighsInf
+        lo = np.r_[lp.b_eq, np.full(lp.b_ub.size, -inf)]
+        hi = np.r_[lp.b_eq, lp.b_ub]
+        model = highspy.HighsLp()
+        model.num_col_, model.num_row_ = M.shape[1], M.shape[0]
+        model.col_cost_ = lp.c[cols]
+        model.col_lower_ = np.where(np.isfinite(lp.lb[cols]), lp.lb[cols], -inf)
+        model.col_upper_ = np.where(np.isfinite(lp.ub[cols]), lp.ub[cols], inf)
+        model.row_lower_, model.row_upper_ = lo, hi
+        model.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+        model.a_matrix_.start_ = M.indptr
+        model.a_matrix_.index_ = M.indices
+        model.a_matrix_.value_ = M.data
+        h.passModel(model)
+        t0 = time.perf_counter()
+        h.run()
+        elapsed = time.perf_counter() - t0
+        sol = h.getSolution()
+        x = np.asarray(sol.col_value)[inv_cols]
+        rd = np.asarray(sol.row_dual)
+        y = rd[:6 * T].reshape(T, 6)
+        z = -rd[6 * T:]
+        info = h.getInfo()
+        its = int(info.ipm_iteration_count)
+        status = h.modelStatusToString(h.getModelStatus())
+    F = x[:T * n].reshape(T, n) * fs
+    a, beta = _split_duals(z, T, n)
+    V, lb, gap = _certify(problem, F, y, a, beta)
+    return {"T": T, "solver": solver, "time_s": elapsed, "iterations": its, "V": V,
+            "bound": lb, "gap": gap, "status": status}
+
+
+def run(lengths=(628, 2000, 10000), timeout: float = 600.0, out_dir=None,
+        progress=True) -> dict:
+    """Every (length, solver) case in a fresh process; ``anchors.md`` and ``anchors.json``."""
+    out = prepare_out_dir(out_dir, "anchors")
+    cases = [(T, s) for T in lengths for s in SOLVERS]
+    results = []
+    with Reporter(progress, total=len(cases)) as rep:
+        for T, s in cases:
+            rep(f"anchors: T = {T}, {s}")
+            status, res = run_in_subprocess(anchor_case, (T, s), timeout)
+            if status == "ok":
+                results.append(res)
+            else:
+                results.append({"T": T, "solver": s, "status": f"{status}: {str(res)[:120]}"})
+        summary = {"machine": machine_info(), "w": W, "cases": results}
+        (out / "anchors.json").write_text(json.dumps(summary, indent=1, default=json_default))
+        (out / "anchors.md").write_text(_markdown(summary))
+        rep.done(f"results in {out}")
+    return summary
+
+
+def _markdown(summary: dict) -> str:
+    from .common import machine_markdown
+
+    rows = ["# Anchors: the trajectory LP by the banded IPM, PIQP and HiGHS", ""]
+    rows += machine_markdown(summary["machine"])
+    rows += ["", "Stage 1 of the penalty form, 2 x 2, w = 500, the paper trajectory resampled to "
+             "T samples. Gap: certified the same way for every solver (forces projected onto "
+             "J_t tau_t = b_t; bound from the solver's own multipliers by "
+             "`allocator.bound.trajectory_bound`). Command: `python -m benchmarks.bench_anchors "
+             "--out benchmarks/results/anchors`.", "",
+             "| T | solver | time [s] | time / banded IPM | iterations | V [N] | certified gap |"
+             " status |", "|---|---|---|---|---|---|---|---|"]
+    ref = {c["T"]: c.get("time_s") for c in summary["cases"] if c["solver"] == "banded-ipm"}
+    for c in summary["cases"]:
+        t = c.get("time_s")
+        ratio = (f"{t / ref[c['T']]:.1f}x" if t is not None and ref.get(c["T"]) else "n/a")
+        rows.append(f"| {c['T']} | {c['solver']} | "
+                    f"{'n/a' if t is None else f'{t:.2f}'} | {ratio} | "
+                    f"{c.get('iterations', 'n/a')} | "
+                    f"{'n/a' if c.get('V') is None else format(c['V'], '.4f')} | "
+                    f"{'n/a' if c.get('gap') is None else format(c['gap'], '.1e')} | "
+                    f"{c['status']} |")
+    return "\n".join(rows + [""]) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lengths", type=int, nargs="+", default=[628, 2000, 10000])
+    ap.add_argument("--timeout", type=float, default=600.0)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    run(tuple(a.lengths), a.timeout, a.out)
+
+
+if __name__ == "__main__":
+    main()
