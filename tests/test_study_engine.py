@@ -101,3 +101,36 @@ def test_engine_refuses_duplicate_keys_and_bad_workers():
         run_cases([t, t], _square_or_fail)
     with pytest.raises(ValueError, match="n_workers"):
         run_cases([t], _square_or_fail, n_workers=0)
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_a_study_with_its_finished_cases_cached(tmp_path):
+    """SIGINT while a study runs: exit 130 within seconds with one error line on stderr and no
+    traceback, the cases finished so far in the cache, no table written."""
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "study"
+    cmd = [sys.executable, "-c", "from mcpm_cli.main import entry; entry()", "study", "faults",
+           "--modules", "2x2", "--samples", "400", "--methods", "minmax,penalty",
+           "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 240
+    while not _cache_files(out) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    elapsed = time.monotonic() - sent
+    assert proc.returncode == 130, err
+    assert elapsed < 15.0
+    lines = [line for line in err.splitlines() if line.strip()]
+    # progress lines (stderr is not a terminal: one timestamped line per case), then one error
+    assert lines[-1].startswith("error:"), err
+    assert sum(line.startswith("error:") for line in lines) == 1
+    assert "Traceback" not in err and "distributed" not in err
+    done = _cache_files(out)
+    assert done and not (out / "faults.csv").exists()
