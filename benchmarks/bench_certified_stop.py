@@ -1,0 +1,102 @@
+"""The certified stop against the IPM's own stopping test, side by side.
+
+Usage::
+
+    python -m benchmarks.bench_certified_stop [--lengths 628 3000 10000] \
+        [--out benchmarks/results/certified_stop]
+
+For each length (2 x 2, the paper trajectory resampled, ``w = 500``; and the constrained form
+at ``K = 2.65 N`` per 628 samples, scaled with the sample period), the whole-trajectory
+allocation is solved twice in the same fresh process: with ``Settings()`` (each stage's IPM
+stops as soon as its certified gap meets ``gap_tol``) and with
+``Settings(ipm_certified_stop=False)`` (the IPM's own test at ``ipm_tol``). Reports the
+iterations of both stages, the time and both certified gaps. Writes ``certified_stop.md`` and
+``certified_stop.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from .common import Reporter, json_default, machine_info, prepare_out_dir, run_in_subprocess
+
+W = 500.0
+K628 = 2.65
+
+
+def stop_case(T: int, kind: str) -> dict:
+    """Both stopping rules on one problem, in one fresh process."""
+    from allocator import AllocationProblem, Settings, allocate
+    from dynamics import inverse_dynamics, paper_model, paper_trajectory
+
+    traj = paper_trajectory() if T == 628 else paper_trajectory().resample(T)
+    d = inverse_dynamics(paper_model("2x2"), traj)
+    prob = AllocationProblem(d.J, d.b)
+    kw = (dict(w=W, horizon="trajectory") if kind == "penalty"
+          else dict(max_mutation=K628 * 628 / T))
+    allocate(AllocationProblem(d.J[:8], d.b[:8]), kind, progress=False, **kw)  # kernels load
+    out = {"T": T, "kind": kind}
+    for name, settings in (("certified", Settings()),
+                           ("ipm_test", Settings(ipm_certified_stop=False))):
+        t0 = time.perf_counter()
+        a = allocate(prob, kind, settings=settings, progress=False, **kw)
+        tr = a.trajectory
+        out[name] = {"time_s": time.perf_counter() - t0, "it1": tr.stage1.iterations,
+                     "it2": tr.stage2.iterations, "gap1": tr.stage1.gap, "gap2": tr.stage2.gap,
+                     "V": a.V}
+    return out
+
+
+def run(lengths=(628, 3000, 10000), out_dir=None, timeout: float = 1800.0,
+        progress=True) -> dict:
+    out = prepare_out_dir(out_dir, "certified_stop")
+    cases = [(T, k) for T in lengths for k in ("penalty", "constrained")]
+    results = []
+    with Reporter(progress, total=len(cases)) as rep:
+        for T, k in cases:
+            rep(f"certified stop: T = {T}, {k}")
+            status, res = run_in_subprocess(stop_case, (T, k), timeout)
+            results.append(res if status == "ok" else
+                           {"T": T, "kind": k, "status": f"{status}: {str(res)[:120]}"})
+        summary = {"machine": machine_info(), "w": W, "cases": results}
+        (out / "certified_stop.json").write_text(json.dumps(summary, indent=1,
+                                                            default=json_default))
+        (out / "certified_stop.md").write_text(_markdown(summary))
+        rep.done(f"results in {out}")
+    return summary
+
+
+def _markdown(summary: dict) -> str:
+    from .common import machine_markdown
+
+    rows = ["# Certified stop against the IPM's own test", ""]
+    rows += machine_markdown(summary["machine"])
+    rows += ["", "2 x 2, the paper trajectory resampled to T samples; penalty form w = 500, "
+             "constrained form K = 2.65 N x 628 / T. Both rules in one fresh process per row. "
+             "Command: `python -m benchmarks.bench_certified_stop --out "
+             "benchmarks/results/certified_stop`.", "",
+             "| T | form | rule | iterations (stage 1 + 2) | time [s] | stage-1 gap | "
+             "stage-2 gap |", "|---|---|---|---|---|---|---|"]
+    for c in summary["cases"]:
+        if "status" in c:
+            rows.append(f"| {c['T']} | {c['kind']} | {c['status']} | | | | |")
+            continue
+        for name, label in (("certified", "certified stop"), ("ipm_test", "IPM test")):
+            r = c[name]
+            rows.append(f"| {c['T']} | {c['kind']} | {label} | {r['it1']} + {r['it2']} | "
+                        f"{r['time_s']:.2f} | {r['gap1']:.1e} | {r['gap2']:.1e} |")
+    return "\n".join(rows + [""]) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lengths", type=int, nargs="+", default=[628, 3000, 10000])
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    run(tuple(a.lengths), a.out)
+
+
+if __name__ == "__main__":
+    main()
