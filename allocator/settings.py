@@ -39,7 +39,7 @@ class Settings:
     stage2_penalty: float = 1000.0
     """Weight ``M`` of the cap slack ``S`` in the exact-penalty stage 2, per
     ``stage2_penalty_samples`` samples (see :meth:`stage2_weight`)."""
-    stage2_penalty_samples: int = 100_000
+    stage2_penalty_samples: int = 2000
     """Samples per unit of the stage-2 weight: ``M = stage2_penalty max(1, T / this)``."""
     stage2_penalty_retries: tuple[float, ...] = (10.0, 100.0)
     """Factors by which ``M`` is raised, in turn, while stage 2's ``S`` exceeds the cap."""
