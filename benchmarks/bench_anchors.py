@@ -208,6 +208,8 @@ def run(lengths=(628, 2000, 10000), timeout: float = 600.0, out_dir=None,
             status, res = run_in_subprocess(anchor_case, (T, s), timeout)
             if status == "ok":
                 results.append(res)
+            elif status == "timeout":
+                results.append({"T": T, "solver": s, "status": f"not finished in {timeout:.0f} s"})
             else:
                 results.append({"T": T, "solver": s, "status": f"{status}: {str(res)[:120]}"})
         summary = {"machine": machine_info(), "w": W, "cases": results}
