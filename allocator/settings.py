@@ -89,8 +89,8 @@ class Settings:
     the iterate's multipliers against its forces) is within ``gap_tol``; ``False`` stops on the
     IPM's own gap and residuals at ``ipm_tol``."""
     ipm_certify_extra: int = 5
-    """Stage 2: iterations the IPM may run on after its own test holds, while it waits for the
-    certified gap to reach ``gap_tol`` (then it stops with what it has; the gap is reported)."""
+    """Iterations the IPM may run on after its own test holds, while it waits for the certified
+    gap to reach ``gap_tol`` (then it stops with what it has; the gap is reported)."""
     ipm_certify_below: float = 1e-4
     """Relative gap of the IPM's iterate below which a caller's certificate test is asked at
     every iteration (the whole-trajectory stages stop as soon as their certified gap holds)."""

@@ -685,10 +685,11 @@ def solve_staged(
         most ``certificate_tol`` (default ``tol``) the solve stops there with ``OPTIMAL``.
         It then decides the stop instead of ``tol``: the IPM runs on until it stalls or
         reaches the iteration limit, and returns the iterate with the smallest certified gap
-        (with the usual status of that iterate). ``certificate_alone=False`` stops only where
-        the IPM's own test at ``tol`` holds as well (for a certificate that does not cover
-        everything the caller needs of the iterate), or ``settings.ipm_certify_extra``
-        iterations after that test first held.
+        (with the usual status of that iterate); it runs at most
+        ``settings.ipm_certify_extra`` iterations past the first that meets the IPM's own test
+        at ``tol``. ``certificate_alone=False`` stops only where the IPM's own test holds as
+        well (for a certificate that does not cover everything the caller needs of the
+        iterate).
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -809,7 +810,7 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                     break
                 if converged:
                     converged_for += 1
-                    if not certificate_alone and converged_for > settings.ipm_certify_extra:
+                    if converged_for > settings.ipm_certify_extra:
                         status = Status.OPTIMAL  # the IPM's own test holds; gap reported
                         break
             elif certificate is None and gap <= tol and pres <= ptol and dres <= dual_tol:
