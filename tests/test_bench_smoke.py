@@ -159,6 +159,15 @@ def test_growth_study_quick(tmp_path):
                          progress=False)
             assert a.V == pytest.approx(c["V"], rel=1e-7)
             assert all(int(k) > 0 for k in c["iterations"].split("+"))
+        elif c["horizon"] in ("fast", "coarse"):
+            # forces above the exact optimum, bound below it, both certified by the row
+            exact = next(e for e in cases if e["horizon"] == "trajectory"
+                         and (e["layout"], e["T"]) == (c["layout"], c["T"]))
+            assert c["V"] >= exact["V"] * (1 - 1e-7)
+            assert c["V"] * (1 - c["gap"]) <= exact["V"] * (1 + 1e-7)
+            if c["horizon"] == "fast":
+                assert c["gap"] <= paper.FAST_GAP
+            assert c["iterations"].startswith("stride ")
         else:
             assert c["iterations"] is None and c["parallel_stages"] is None
 

@@ -28,6 +28,7 @@ Entry points: :func:`run_paper_benchmark` (``mcpm bench paper [--quick] [--skip-
 
 from ..common import load_problem
 from .config import (
+    FAST_GAP,
     GROWTH_GAP_TOL,
     LAYOUTS,
     METHOD_LABELS,
@@ -49,6 +50,7 @@ __all__ = [
     "QUICK_PSO_OPTIONS",
     "METHOD_LABELS",
     "GROWTH_GAP_TOL",
+    "FAST_GAP",
     "OUTPUT_FILES",
     "BenchmarkConfig",
     "run_paper_benchmark",
