@@ -122,7 +122,9 @@ def test_ctrl_c_exits_130_promptly_with_one_line_and_no_file(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mcpm_cli.main", "allocate", "--modules",
                              "2x2", "--trajectory", str(traj), "--method", "penalty", "--w",
                              "500", "--horizon", "trajectory", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # a child of a shell job that ignores SIGINT would inherit that
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(6.0)  # well inside stage 1 (the whole solve takes about a minute)
     assert proc.poll() is None
     t0 = time.perf_counter()

@@ -357,8 +357,13 @@ def test_ctrl_c_ends_both_stages_promptly():
         except KeyboardInterrupt:
             print(f"interrupted {time.perf_counter() - sent['t']:.3f} {threading.active_count()}")
     """)
+    import signal
+
+    # a child of a shell job that ignores SIGINT would inherit that: restore the default
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=600).stdout.split()
+                         timeout=600,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)
+                         ).stdout.split()
     assert out[0] == "interrupted", out
     assert float(out[1]) < 5.0 and int(out[2]) == 1
 
