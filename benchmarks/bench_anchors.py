@@ -27,10 +27,16 @@ multipliers is tried both ways, each a valid bound). Writes ``anchors.md`` and
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
-from .common import Reporter, json_default, machine_info, prepare_out_dir, run_in_subprocess
+from .common import (
+    Reporter,
+    case_outcome,
+    machine_info,
+    prepare_out_dir,
+    run_in_subprocess,
+    write_summary,
+)
 
 W = 500.0
 SOLVERS = ("banded-ipm", "piqp-multistage", "piqp-ldlt", "highs-ipm", "highs-ipm-crossover")
@@ -206,15 +212,9 @@ def run(lengths=(628, 2000, 10000), timeout: float = 600.0, out_dir=None,
         for T, s in cases:
             rep(f"anchors: T = {T}, {s}")
             status, res = run_in_subprocess(anchor_case, (T, s), timeout)
-            if status == "ok":
-                results.append(res)
-            elif status == "timeout":
-                results.append({"T": T, "solver": s, "status": f"not finished in {timeout:.0f} s"})
-            else:
-                results.append({"T": T, "solver": s, "status": f"{status}: {str(res)[:120]}"})
+            results.append(case_outcome(status, res, timeout, T=T, solver=s))
         summary = {"machine": machine_info(), "w": W, "cases": results}
-        (out / "anchors.json").write_text(json.dumps(summary, indent=1, default=json_default))
-        (out / "anchors.md").write_text(_markdown(summary))
+        write_summary(out, "anchors", summary, _markdown(summary))
         rep.done(f"results in {out}")
     return summary
 

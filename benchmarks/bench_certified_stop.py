@@ -17,10 +17,16 @@ iterations of both stages, the time and both certified gaps. Writes ``certified_
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
-from .common import Reporter, json_default, machine_info, prepare_out_dir, run_in_subprocess
+from .common import (
+    Reporter,
+    case_outcome,
+    machine_info,
+    prepare_out_dir,
+    run_in_subprocess,
+    write_summary,
+)
 
 W = 500.0
 K628 = 2.65
@@ -58,12 +64,9 @@ def run(lengths=(628, 3000, 10000), out_dir=None, timeout: float = 1800.0,
         for T, k in cases:
             rep(f"certified stop: T = {T}, {k}")
             status, res = run_in_subprocess(stop_case, (T, k), timeout)
-            results.append(res if status == "ok" else
-                           {"T": T, "kind": k, "status": f"{status}: {str(res)[:120]}"})
+            results.append(case_outcome(status, res, timeout, T=T, kind=k))
         summary = {"machine": machine_info(), "w": W, "cases": results}
-        (out / "certified_stop.json").write_text(json.dumps(summary, indent=1,
-                                                            default=json_default))
-        (out / "certified_stop.md").write_text(_markdown(summary))
+        write_summary(out, "certified_stop", summary, _markdown(summary))
         rep.done(f"results in {out}")
     return summary
 

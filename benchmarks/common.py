@@ -163,6 +163,24 @@ def run_in_subprocess(func: Callable, args: tuple, timeout: float) -> tuple[str,
 
 
 # ----------------------------------------------------------------------------- machine
+def write_summary(out: Path, stem: str, summary: dict, markdown: str) -> None:
+    """``<stem>.json`` (the summary) and ``<stem>.md`` (its table) in ``out``."""
+    import json
+
+    (out / f"{stem}.json").write_text(json.dumps(summary, indent=1, default=json_default))
+    (out / f"{stem}.md").write_text(markdown)
+
+
+def case_outcome(status: str, res, timeout: float, **case) -> dict:
+    """The entry of one :func:`run_in_subprocess` case: its result, or ``case`` with a
+    ``status`` saying why there is none."""
+    if status == "ok":
+        return res
+    if status == "timeout":
+        return {**case, "status": f"not finished in {timeout:.0f} s"}
+    return {**case, "status": f"{status}: {str(res)[:120]}"}
+
+
 def machine_info() -> dict:
     """CPU model, cores available and reported, Python, platform and package versions."""
     model = "unknown"
