@@ -13,21 +13,9 @@ import warnings
 
 import numpy as np
 import pytest
+from _cli import one_error_line, run
 
 from dynamics import paper_trajectory, write_trajectory_csv
-from mcpm_cli.main import main
-
-
-def run(argv, capfd):
-    code = main(argv)
-    out = capfd.readouterr()
-    return code, out.out, out.err
-
-
-def one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    return lines[0]
 
 
 @pytest.fixture

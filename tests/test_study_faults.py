@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _cli import one_error_line, run
 from _study_setup import local_client, small_model, small_trajectory
 
 from allocator import AllocationProblem, InfeasibleError, allocate, mutation
 from allocator.feasibility import least_bound_violation
 from dynamics import inverse_dynamics
-from mcpm_cli.main import main
 from studies.faults import FaultStudy, fault_cases, fault_forces, run_fault_study
 from studies.report import csv_text, write_fault_report
 
@@ -134,18 +134,6 @@ def test_report_files(study, result, tmp_path):
 
 
 # ----------------------------------------------------------------------------- command line
-def run(argv, capfd):
-    code = main(argv)
-    out = capfd.readouterr()
-    return code, out.out, out.err
-
-
-def one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    return lines[0]
-
-
 @pytest.mark.slow
 def test_cli_faults(tmp_path, capfd):
     out = tmp_path / "out"
