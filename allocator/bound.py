@@ -106,6 +106,12 @@ def bound_terms(problem: AllocationProblem, kind: str, mult: Multipliers, *, w: 
         on a force with a finite bound is then charged at the bound only where that is
         cheaper than at ``price_t``; without it, always at the bound. Either choice is valid.
     """
+    return _signed_terms(problem, kind, mult, w, max_mutation, price, (1.0,))[0]
+
+
+def _signed_terms(problem, kind, mult, w, max_mutation, price, signs) -> tuple[BoundTerms, ...]:
+    """:func:`bound_terms` of ``sign * mult`` for each of ``signs``: the projection and the
+    dynamics term are linear in the multipliers, so they are computed once."""
     T, n = problem.n_samples, problem.n_forces
     a = np.array(mult.force, dtype=float)
     beta = _zeros_like(mult.mutation, (T, n)).copy()
@@ -154,23 +160,28 @@ def bound_terms(problem: AllocationProblem, kind: str, mult: Multipliers, *, w: 
     rho = rho + r
     up = np.full((T, n), np.inf) if problem.upper is None else problem.upper
     lo = np.full((T, n), -np.inf) if problem.lower is None else problem.lower
-    at = np.where(rho > 0, up, np.where(rho < 0, lo, 0.0))
-    charged = np.isfinite(at)
-    if price is not None:
-        cost = np.broadcast_to(np.asarray(price, dtype=float), (T,))[:, None]
+    cost = (None if price is None
+            else np.broadcast_to(np.asarray(price, dtype=float), (T,))[:, None])
+    b1 = np.abs(beta).sum(axis=1)
+    phi_mut = 0.0
+    if lim_mut is not None:  # |delta| is the same for both signs
         with np.errstate(invalid="ignore"):
-            charged &= rho * at <= np.abs(rho) * cost
-    phi = float(np.sum(np.where(charged, rho * np.where(charged, at, 0.0), 0.0)))
-    a = a + np.where(charged, 0.0, rho)
-    if lim_mut is not None:
-        with np.errstate(invalid="ignore"):
-            phi += float(np.sum(np.where(delta != 0, np.abs(delta) * lim_mut, 0.0)))
-    a1 = np.abs(a).sum(axis=1) + extra_H
-    if kind == "penalty" and w > 0:
-        gamma = np.maximum(a1, np.abs(beta).sum(axis=1) / w)
-    else:
-        gamma = a1
-    return BoundTerms(kappa - phi, gamma)
+            phi_mut = float(np.sum(np.where(delta != 0, np.abs(delta) * lim_mut, 0.0)))
+
+    def charge(sign: float) -> BoundTerms:
+        """The terms of the multipliers times ``sign`` (everything above is linear in them)."""
+        rho_s = sign * rho
+        at = np.where(rho_s > 0, up, np.where(rho_s < 0, lo, 0.0))
+        charged = np.isfinite(at)
+        if cost is not None:
+            with np.errstate(invalid="ignore"):
+                charged &= rho_s * at <= np.abs(rho_s) * cost
+        phi = float(np.sum(np.where(charged, rho_s * np.where(charged, at, 0.0), 0.0)))
+        a1 = np.abs(sign * a + np.where(charged, 0.0, rho_s)).sum(axis=1) + extra_H
+        gamma = np.maximum(a1, b1 / w) if kind == "penalty" and w > 0 else a1
+        return BoundTerms(sign * kappa - phi - phi_mut, gamma)
+
+    return tuple(charge(sg) for sg in signs)
 
 
 def trajectory_bound(problem: AllocationProblem, kind: str, mult: Multipliers, *,
@@ -188,10 +199,8 @@ def trajectory_bound(problem: AllocationProblem, kind: str, mult: Multipliers, *
     set is chosen for the larger bound. ``price`` [N]: see :func:`bound_terms`.
     Costs :math:`O(T n m)`.
     """
-    kw = dict(w=w, max_mutation=max_mutation, price=price)
-    terms = bound_terms(problem, kind, mult, **kw)
-    neg = bound_terms(problem, kind, mult.scaled(-1.0), **kw)
-    return max(_from_terms(terms, cap), _from_terms(neg, cap))
+    terms = _signed_terms(problem, kind, mult, w, max_mutation, price, (1.0, -1.0))
+    return max(_from_terms(t, cap) for t in terms)
 
 
 def _from_terms(terms: BoundTerms, cap: float | None) -> float:
