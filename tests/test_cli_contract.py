@@ -356,3 +356,18 @@ def test_a_write_failure_names_the_file_not_the_temporary(tmp_path, monkeypatch)
     monkeypatch.setattr(tempfile, "mkstemp", refuse)
     with pytest.raises(OSError, match=rf"^cannot write {tmp_path / 'x.csv'}: Permission denied$"):
         write_text_atomic(tmp_path / "x.csv", "text")
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--method", "minmax", "--gap", "1e-3"],
+     "--gap applies to --method penalty --horizon trajectory"),
+    (["--method", "penalty", "--w", "500", "--gap", "1e-3"], "--gap applies to"),
+    (["--method", "penalty", "--w", "500", "--horizon", "trajectory", "--gap", "1e-9"],
+     "gap: must be a number in [1e-07, 1)"),
+])
+def test_gap_option_is_refused_where_it_does_not_apply(tmp_path, capfd, argv, msg):
+    out = tmp_path / "f.csv"
+    code, _, err = run(["allocate", "--modules", "1x2", *argv, "--out", str(out)], capfd)
+    assert code == 2
+    assert msg in one_error_line(err)
+    assert not out.exists()
