@@ -2,10 +2,22 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable
 
-__all__ = ["StageProgress"]
+__all__ = ["StageProgress", "usable_terminal"]
+
+
+def usable_terminal(stream) -> bool:
+    """Whether ``stream`` is a terminal with a size a progress bar can use (not 0 x 0)."""
+    try:
+        if not stream.isatty():
+            return False
+        size = os.get_terminal_size(stream.fileno())
+    except (AttributeError, OSError, ValueError):
+        return False
+    return size.columns >= 20 and size.lines >= 1
 
 
 class StageProgress:

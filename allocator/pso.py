@@ -48,6 +48,7 @@ import numpy as np
 
 from .errors import InvalidProblemError
 from .problem import AllocationProblem
+from .progress import usable_terminal
 from .result import Allocation, Status
 
 __all__ = ["PSOOptions", "PSOResult", "pso_minimize", "pso_penalty_step", "step_objective"]
@@ -328,7 +329,7 @@ def _sample_box(C2, C1, prev, w, options):
 
 
 def _want_progress(progress: bool | None) -> bool:
-    return sys.stderr.isatty() if progress is None else bool(progress)
+    return usable_terminal(sys.stderr) if progress is None else bool(progress)
 
 
 def _sample_iterator(T: int, progress: bool | None, desc: str):

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 from .errors import AllocationError, InfeasibleError, InvalidProblemError
 from .problem import AllocationProblem
+from .progress import usable_terminal
 from .result import Allocation, Status
 
 __all__ = ["WeightSearchError", "WeightSearchResult", "search_penalty_weight", "penalty_solver"]
@@ -200,7 +201,7 @@ def _check_args(max_mutation: float, dw: float, w_max: float) -> None:
 
 
 def _progress(items: list, progress: bool | None):
-    if not (sys.stderr.isatty() if progress is None else progress):
+    if not (usable_terminal(sys.stderr) if progress is None else bool(progress)):
         return items
     from tqdm.auto import tqdm
 

@@ -8,9 +8,9 @@ valid dual bound. Stage 2 breaks the ties of stage 1: it minimises ``sum_t V_t``
   second thread while stage 1 runs, when memory allows (:mod:`allocator.resources`).
 * Stage 1 is retried with the dual regularisations of ``settings.ipm_retry_deltas`` until it
   is certified at ``settings.gap_tol``.
-* Stage 2 is re-solved with a larger weight while its ``S`` exceeds the cap, and to a tighter
-  primal tolerance when its ``S`` held the cap but its forces exceed it (the mutation rows'
-  residual times ``w``).
+* Stage 2 is re-solved with a larger weight while its ``S`` exceeds the cap (unless its forces
+  are still certified for stage 1 at ``gap_tol``), and to a tighter primal tolerance when its
+  ``S`` held the cap but its forces exceed it (the mutation rows' residual times ``w``).
 
 See ``docs/methods.md`` for the formulation and the certificates.
 """
@@ -30,7 +30,7 @@ import numpy as np
 from . import stage as _stage
 from .errors import InfeasibleError, InvalidProblemError, NotOptimalError
 from .problem import AllocationProblem
-from .progress import StageProgress
+from .progress import StageProgress, usable_terminal
 from .resources import blas_controller, parallel_fits
 from .result import Allocation, Certificate, StageReport, Status, TrajectoryReport
 from .settings import Settings
@@ -72,7 +72,7 @@ def solve_trajectory(problem: AllocationProblem, objective: TrajectoryObjective,
     if solver not in TRAJECTORY_SOLVERS:
         raise InvalidProblemError("solver", f"unknown trajectory solver {solver!r}; one of "
                                   f"{TRAJECTORY_SOLVERS}")
-    show = solver == "ipm" and (sys.stderr.isatty() if progress is None else bool(progress))
+    show = solver == "ipm" and (usable_terminal(sys.stderr) if progress is None else bool(progress))
     bars = StageProgress(problem.n_samples, settings.progress_interval) if show else None
     try:
         return _two_stages(problem, objective, solver, settings, bars)
@@ -162,6 +162,14 @@ def _two_stages(problem, objective: TrajectoryObjective, solver: str, settings: 
                 continue
             _log.info("stage 2 held S within the stage-1 cap; its forces exceed it by %.2e "
                       "relative (primal residual)", excess)
+            break
+        if V2 <= cap * (1 + settings.gap_tol) and \
+                (V2 - one.bound) / max(abs(V2), 1.0) <= settings.gap_tol:
+            # still certified for stage 1 at gap_tol: a larger M cannot do better than that
+            # and costs a whole solve (an IPM that stalled short of its tolerance, at a large
+            # T, ends a little above the cap whatever M is)
+            _log.info("stage 2 let V rise above the stage-1 cap by %.2e relative, within the "
+                      "gap tolerance: kept", (V2 - cap) / cap)
             break
         _log.info("stage 2 let V rise above the stage-1 cap by %.2e relative (S %.2e above): "
                   "penalty %g too small", (V2 - cap) / cap,

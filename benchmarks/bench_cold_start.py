@@ -5,8 +5,9 @@
 --method penalty --w 500 --horizon trajectory``):
 
 * the wall time of the command in a fresh process (``subprocess``), best and median of N;
-* the wall time of an interpreter that only imports numpy, scipy.linalg and numba, and of one
-  that imports the command line (what a fresh process pays before any work);
+* the wall time of an interpreter that only imports numpy, scipy.linalg and numba, of one that
+  runs one cached kernel (numba's start-up, paid once per process), and of one that imports
+  the command line (what a fresh process pays before any work);
 * the warm in-process time of the same call (``mcpm_cli.main.main(argv)`` after one call).
 
 The ratio fresh / warm is the cold-start cost; its target is at most 2.2. The numba kernel
@@ -29,6 +30,11 @@ from benchmarks.common import default_out_dir, machine_info, machine_markdown
 COMMAND = ["allocate", "--modules", "2x2", "--method", "penalty", "--w", "500", "--horizon",
            "trajectory", "--quiet"]
 TARGET = 2.2
+_ONE_KERNEL = ("import numpy as np; from allocator.backends._ipm_kernels import step_lengths; "
+               "w = np.ones(4); step_lengths(w, -w, w, -w)")
+"""A fresh interpreter that loads one cached kernel: numba's own start-up (its import, scipy's
+BLAS it loads, and its compiler target, built once per process before any cached kernel
+runs)."""
 
 
 def _fresh(argv: list[str]) -> float:
@@ -37,41 +43,46 @@ def _fresh(argv: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def _times(argv: list[str], repeats: int) -> list[float]:
-    return [_fresh(argv) for _ in range(repeats)]
-
-
 def run(repeats: int = 7, out_dir=None) -> str:
-    """Measure and return the Markdown report (also written to ``cold_start.md``)."""
+    """Measure and return the Markdown report (also written to ``cold_start.md``).
+
+    The four measurements are interleaved, one of each per round, so that a change in the
+    machine's speed during the run (a shared or throttled host) weighs on all of them alike.
+    """
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
         out_csv = str(Path(tmp) / "f.csv")
         cmd = [py, "-m", "mcpm_cli.main", *COMMAND, "--out", out_csv]
         _fresh(cmd)  # the kernel cache is warm from here on
-        fresh = _times(cmd, repeats)
-        base = _times([py, "-c", "import numpy, scipy.linalg, numba"], repeats)
-        imports = _times([py, "-c", "import mcpm_cli.main as m; m.build_parser()"], repeats)
         from mcpm_cli.main import main
 
         argv = [*COMMAND, "--out", out_csv]
         main(argv)
-        warm = []
+        fresh, base, kernel, imports, warm = [], [], [], [], []
         for _ in range(repeats):
+            fresh.append(_fresh(cmd))
+            base.append(_fresh([py, "-c", "import numpy, scipy.linalg, numba"]))
+            kernel.append(_fresh([py, "-c", _ONE_KERNEL]))
+            imports.append(_fresh([py, "-c", "import mcpm_cli.main as m; m.build_parser()"]))
             t0 = time.perf_counter()
             main(argv)
             warm.append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in
-           (("fresh", fresh), ("base", base), ("imports", imports), ("warm", warm))}
+           (("fresh", fresh), ("base", base), ("kernel", kernel), ("imports", imports),
+            ("warm", warm))}
     ratio = med["fresh"] / med["warm"]
     lines = [
         "# Cold start of the command line", "",
         *machine_markdown(machine_info()),
-        f"Command: `mcpm {' '.join(COMMAND)} --out f.csv`; medians of {repeats} runs, "
-        "measured in one run of `python -m benchmarks.bench_cold_start`.", "",
+        f"Command: `mcpm {' '.join(COMMAND)} --out f.csv`; medians of {repeats} rounds, "
+        "each round one of every measurement, in one run of "
+        "`python -m benchmarks.bench_cold_start`.", "",
         "| what | median [s] | best [s] |", "|---|---|---|",
         f"| fresh process, the whole command | {med['fresh']:.3f} | {min(fresh):.3f} |",
         f"| fresh interpreter importing numpy, scipy.linalg, numba | {med['base']:.3f} | "
         f"{min(base):.3f} |",
+        f"| fresh interpreter running one cached kernel (numba's start-up) | "
+        f"{med['kernel']:.3f} | {min(kernel):.3f} |",
         f"| fresh interpreter importing the command line | {med['imports']:.3f} | "
         f"{min(imports):.3f} |",
         f"| warm call in process (`main(argv)`) | {med['warm']:.3f} | {min(warm):.3f} |",

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from allocator.progress import usable_terminal
+
 __all__ = [
     "OUT_ROOT",
     "Progress",
@@ -399,17 +401,6 @@ class StageBar:
         with self._lock:
             if self.bar is not None:
                 self.bar.close()
-
-
-def usable_terminal(stream) -> bool:
-    """Whether ``stream`` is a terminal with a size a progress bar can use (not 0 x 0)."""
-    try:
-        if not stream.isatty():
-            return False
-        size = os.get_terminal_size(stream.fileno())
-    except (AttributeError, OSError, ValueError):
-        return False
-    return size.columns >= 20 and size.lines >= 1
 
 
 def stage_display(desc: str, stream=None):

@@ -97,7 +97,7 @@ def _forces(args, model, traj, problem):
 
     method = args.method or "penalty"
     kw = allocation_kwargs(args, method, w_default=500.0)
-    from benchmarks.common import usable_terminal
+    from allocator.progress import usable_terminal
 
     res = allocate(problem, method, progress=usable_terminal(sys.stderr), **kw)
     what = f"{method}" + (f", w = {kw['w']:g}, horizon {kw['horizon']}, "
@@ -153,7 +153,7 @@ def run(args) -> int:
 
 def _progress(total: int):
     """A tqdm bar over the samples on a usable terminal, else ``None``."""
-    from benchmarks.common import usable_terminal
+    from allocator.progress import usable_terminal
 
     if not usable_terminal(sys.stderr):
         return None

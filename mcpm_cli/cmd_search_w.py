@@ -65,8 +65,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the search and print a summary (text or JSON); exit 3 if no ``w`` meets ``K``."""
+    from allocator.progress import usable_terminal
     from allocator.search import WeightSearchError, search_penalty_weight
-    from benchmarks.common import usable_terminal
 
     from .common import UsageError, build_problem
 

@@ -158,7 +158,7 @@ class _Display:
     timestamped line per case otherwise."""
 
     def __init__(self, desc: str):
-        from benchmarks.common import usable_terminal
+        from allocator.progress import usable_terminal
 
         self.desc = desc
         self.bar = None

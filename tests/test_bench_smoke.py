@@ -172,6 +172,34 @@ def test_growth_study_quick(tmp_path):
             assert c["iterations"] is None and c["parallel_stages"] is None
 
 
+def test_interrupted_growth_study_keeps_its_finished_cases(tmp_path, monkeypatch):
+    """The growth tables are written after every case: a run stopped during its third case
+    leaves the two it finished in ``growth_full.md`` and ``growth_full.json``."""
+    import json
+
+    from benchmarks.paper import growth
+
+    real, calls = growth.run_in_subprocess, []
+
+    def stop_at_third(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(growth, "run_in_subprocess", stop_at_third)
+    with pytest.raises(KeyboardInterrupt):
+        paper.run_growth_benchmark(tmp_path, config=paper.BenchmarkConfig.quick(),
+                                   progress=False)
+    cases = json.loads((tmp_path / "growth_full.json").read_text())["growth"]["cases"]
+    first = growth.growth_cases(paper.BenchmarkConfig.quick())[:2]
+    assert [(c["layout"], c["T"], c["horizon"]) for c in cases] == first
+    assert all(c["status"] == "measured" for c in cases)
+    text = (tmp_path / "growth_full.md").read_text()
+    for layout, T, hz in first:
+        assert f"| {layout} | 12 | {T} | {hz} | measured |" in text
+
+
 def test_estimate_scales_from_the_nearest_case():
     done = {("step", 628, 24): {"solve_s": 1.0, "peak_rss_delta_mb": 10.0},
             ("trajectory", 628, 24): {"solve_s": 2.0, "peak_rss_delta_mb": 20.0},

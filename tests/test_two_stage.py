@@ -158,6 +158,48 @@ def test_trajectory_progress_bars_report_both_stages(monkeypatch, capfd, paralle
     np.testing.assert_array_equal(a.forces, quiet.forces)
 
 
+@pytest.mark.parametrize("columns, lines, drawn", [(0, 0, False), (120, 40, True)])
+def test_default_progress_draws_bars_only_on_a_terminal_with_a_size(monkeypatch, columns,
+                                                                    lines, drawn):
+    """``progress=None`` draws the stage bars on a terminal that has a size, and nothing on
+    one that reports 0 x 0 (where tqdm cannot draw)."""
+    import io
+    import os
+    import sys
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+        def fileno(self):
+            return 2
+
+    stream = Terminal()
+    monkeypatch.setattr(sys, "stderr", stream)
+    monkeypatch.setattr(os, "get_terminal_size", lambda fd: os.terminal_size((columns, lines)))
+    problem = synthetic_problem(30, 12, seed=19)
+    allocate(problem, "penalty", w=100.0, horizon="trajectory",
+             settings=Settings(progress_interval=0.0))
+    assert ("stage 1 (T = 30)" in stream.getvalue()) is drawn
+
+
+def test_stage2_a_little_above_the_cap_is_kept_while_stage1_stays_certified():
+    """A stage 2 whose V ends above the stage-1 cap by less than the gap tolerance, with the
+    stage-1 certificate still holding for that V, is kept: a larger M cannot do better than
+    the tolerance and costs a whole solve. (A cap of relative width 1e-15 makes the IPM's own
+    rounding exceed it.)"""
+    prob = synthetic_problem(T=40, n=12, seed=0)
+    settings = Settings(stage2_tolerance=1e-15, parallel_stages=False)
+    a = allocate(prob, "penalty", w=100.0, horizon="trajectory", settings=settings)
+    report = a.trajectory
+    assert a.status is Status.OPTIMAL
+    assert 0 < report.stage2.cap_excess <= settings.gap_tol
+    assert len(report.stage2.tries) <= len(settings.stage2_penalty_retries)  # one left unused
+    V1 = report.stage1.objective
+    assert (a.V - report.stage1.bound) / a.V <= settings.gap_tol  # certified for V itself
+    assert a.V <= V1 * (1 + settings.gap_tol)
+
+
 def test_stage2_penalty_is_raised_until_V_keeps_the_stage1_optimum():
     """With a stage-2 weight far below the cap's multiplier, stage 2 trades the peak for the
     mean; the allocator must notice (V above the stage-1 cap) and re-solve with a larger one."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 from ..common import (
@@ -132,9 +133,12 @@ def growth_cases(cfg: BenchmarkConfig) -> list[tuple[str, int, str]]:
     return cases
 
 
-def run_growth(cfg: BenchmarkConfig, rep: Reporter, deadline: float) -> dict:
+def run_growth(cfg: BenchmarkConfig, rep: Reporter, deadline: float,
+               on_case: Callable[[dict], None] | None = None) -> dict:
     """Run (or estimate) every growth case of ``cfg`` within ``cfg.growth_budget_s`` and
     ``deadline`` (a ``time.perf_counter()`` value; ``inf`` for none).
+
+    ``on_case``, if given, receives the result so far (as returned) after every case.
 
     Returns
     -------
@@ -174,8 +178,14 @@ def run_growth(cfg: BenchmarkConfig, rep: Reporter, deadline: float) -> dict:
         else:
             entry.update(status=f"failed: {res[:150]}", **(est or {}))
         results.append(entry)
+        if on_case is not None:
+            on_case(_growth_result(cfg, w, results))
+    return _growth_result(cfg, w, results)
+
+
+def _growth_result(cfg: BenchmarkConfig, w: float, results: list) -> dict:
     budget = None if math.isinf(cfg.growth_budget_s) else cfg.growth_budget_s
-    return {"w": w, "cases": results, "budget_s": budget,
+    return {"w": w, "cases": list(results), "budget_s": budget,
             "case_timeout_s": cfg.growth_case_timeout_s, "memory": MEMORY_NOTE}
 
 
@@ -185,7 +195,8 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
     """Run the whole growth study, every case measured (``mcpm bench growth``).
 
     Each case runs in a fresh spawned process. The trajectory cases of 2 x 2 at T = 100,000
-    and of 6 x 6 dominate the time; a progress line is shown per case.
+    and of 6 x 6 dominate the time; a progress line is shown per case. The tables are written
+    after every case, so an interrupted run keeps the cases it finished.
 
     Parameters
     ----------
@@ -211,11 +222,17 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
                   growth_case_timeout_s=case_timeout_s)
     out = prepare_out_dir(out_dir, "growth")
     t0 = time.perf_counter()
-    with Reporter(progress, total=len(growth_cases(cfg))) as rep:
-        summary = {"machine": machine_info(), "growth": run_growth(cfg, rep, math.inf)}
-        summary["wall_time_s"] = time.perf_counter() - t0
+    machine = machine_info()
+
+    def write(growth: dict) -> dict:
+        summary = {"machine": machine, "growth": growth,
+                   "wall_time_s": time.perf_counter() - t0}
         (out / "growth_full.md").write_text(growth_markdown(summary))
         (out / "growth_full.json").write_text(json.dumps(summary, indent=1,
                                                          default=json_default))
+        return summary
+
+    with Reporter(progress, total=len(growth_cases(cfg))) as rep:
+        summary = write(run_growth(cfg, rep, math.inf, on_case=write))
         rep.done(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
     return summary
