@@ -235,7 +235,8 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         Tolerances, iteration limits and policies of the exact solvers (default
         ``Settings()``).
     progress : bool, optional
-        Show progress bars on stderr (default: when stderr is a terminal) where there are
+        Show progress bars on stderr (default: when stderr is a terminal with a usable size,
+        :func:`allocator.progress.usable_terminal`) where there are
         any: the PSO's samples, or, for the trajectory horizon with ``"ipm"``, each stage's
         interior-point iterations with their relative gap.
     gap : float, optional

@@ -10,7 +10,8 @@ __all__ = ["StageProgress", "usable_terminal"]
 
 
 def usable_terminal(stream) -> bool:
-    """Whether ``stream`` is a terminal with a size a progress bar can use (not 0 x 0)."""
+    """Whether ``stream`` is a terminal with a size a progress bar can use: at least 20
+    columns and 1 line (a terminal that reports 0 x 0 is not)."""
     try:
         if not stream.isatty():
             return False

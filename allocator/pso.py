@@ -359,7 +359,8 @@ def pso_penalty_step(
         Seed of ``numpy.random.default_rng``; one generator serves all samples in order, so
         the same seed gives bit-identical forces.
     progress : bool, optional
-        Show a tqdm bar over samples; default: only when stderr is a terminal.
+        Show a tqdm bar over samples; default: only when stderr is a terminal with a usable
+        size (:func:`allocator.progress.usable_terminal`).
 
     Returns
     -------

@@ -268,7 +268,8 @@ def search_penalty_weight(
     seed : int
         PSO seed (the same for every ``w``).
     progress : bool, optional
-        tqdm bar over the grid; default: only when stderr is a terminal.
+        tqdm bar over the grid; default: only when stderr is a terminal with a usable size
+        (:func:`allocator.progress.usable_terminal`).
     compare : bool
         Also solve the exact mutation-constrained problem (``allocator.allocate(problem,
         method="constrained", max_mutation=K)``). It runs first: when it is infeasible no

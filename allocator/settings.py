@@ -35,14 +35,17 @@ class Settings:
 
     # -- two-stage trajectory solve
     stage2_tolerance: float = 1e-8
-    """Stage 2 (the tie-break) keeps the stage-1 objective within this relative tolerance."""
+    """Relative width of the stage-1 cap of stage 2 (the tie-break): ``V <= V1 (1 + this)``.
+    Stage-2 forces up to ``cap (1 + gap_tol)`` above it are kept while the stage-1 bound still
+    certifies their ``V`` to ``gap_tol``."""
     stage2_penalty: float = 1000.0
     """Weight ``M`` of the cap slack ``S`` in the exact-penalty stage 2, per
     ``stage2_penalty_samples`` samples (see :meth:`stage2_weight`)."""
     stage2_penalty_samples: int = 2000
     """Samples per unit of the stage-2 weight: ``M = stage2_penalty max(1, T / this)``."""
     stage2_penalty_retries: tuple[float, ...] = (10.0, 100.0)
-    """Factors by which ``M`` is raised, in turn, while stage 2's ``S`` exceeds the cap."""
+    """Factors by which ``M`` is raised, in turn, while stage 2's ``S`` exceeds the cap and its
+    forces are not certified for stage 1 at ``gap_tol``."""
     stage2_primal_samples: int = 5000
     """From this many samples on, stage 2 of the penalty form runs its IPM to a primal tolerance
     ``ipm_tol / w`` from the start (below, only when its forces exceed the cap)."""

@@ -54,7 +54,8 @@ def solve_trajectory(problem: AllocationProblem, objective: TrajectoryObjective,
     solver : {"ipm", "clarabel", "highs", "linprog"}
     settings : Settings, optional
     progress : bool, optional
-        Progress bars of the IPM's iterations on stderr (default: when stderr is a terminal).
+        Progress bars of the IPM's iterations on stderr (default: when stderr is a
+        terminal with a usable size, :func:`allocator.progress.usable_terminal`).
 
     Returns
     -------

@@ -6,8 +6,8 @@
 
 * the wall time of the command in a fresh process (``subprocess``), best and median of N;
 * the wall time of an interpreter that only imports numpy, scipy.linalg and numba, of one that
-  runs one cached kernel (numba's start-up, paid once per process), and of one that imports
-  the command line (what a fresh process pays before any work);
+  imports the library and runs one cached kernel (numba's start-up, paid once per process),
+  and of one that imports the command line (what a fresh process pays before any work);
 * the warm in-process time of the same call (``mcpm_cli.main.main(argv)`` after one call).
 
 The ratio fresh / warm is the cold-start cost; its target is at most 2.2. The numba kernel
@@ -32,9 +32,10 @@ COMMAND = ["allocate", "--modules", "2x2", "--method", "penalty", "--w", "500", 
 TARGET = 2.2
 _ONE_KERNEL = ("import numpy as np; from allocator.backends._ipm_kernels import step_lengths; "
                "w = np.ones(4); step_lengths(w, -w, w, -w)")
-"""A fresh interpreter that loads one cached kernel: numba's own start-up (its import, scipy's
-BLAS it loads, and its compiler target, built once per process before any cached kernel
-runs)."""
+"""A fresh interpreter that imports the IPM kernels' module (numba, and the ``allocator``
+package it belongs to) and runs one cached kernel: numba's own start-up (its import, scipy's
+BLAS it loads, and its compiler target, built once per process before any cached kernel runs)
+plus the library's imports."""
 
 
 def _fresh(argv: list[str]) -> float:
@@ -46,14 +47,17 @@ def _fresh(argv: list[str]) -> float:
 def run(repeats: int = 7, out_dir=None) -> str:
     """Measure and return the Markdown report (also written to ``cold_start.md``).
 
-    The four measurements are interleaved, one of each per round, so that a change in the
-    machine's speed during the run (a shared or throttled host) weighs on all of them alike.
+    The five measurements are interleaved, one of each per round, so that a change in the
+    machine's speed during the run (a shared or throttled host) weighs on all of them alike;
+    each timed warm call follows an untimed one, so it does not pay for the caches the fresh
+    processes of its round evicted.
     """
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
         out_csv = str(Path(tmp) / "f.csv")
         cmd = [py, "-m", "mcpm_cli.main", *COMMAND, "--out", out_csv]
         _fresh(cmd)  # the kernel cache is warm from here on
+        _fresh([py, "-c", _ONE_KERNEL])
         from mcpm_cli.main import main
 
         argv = [*COMMAND, "--out", out_csv]
@@ -64,6 +68,7 @@ def run(repeats: int = 7, out_dir=None) -> str:
             base.append(_fresh([py, "-c", "import numpy, scipy.linalg, numba"]))
             kernel.append(_fresh([py, "-c", _ONE_KERNEL]))
             imports.append(_fresh([py, "-c", "import mcpm_cli.main as m; m.build_parser()"]))
+            main(argv)
             t0 = time.perf_counter()
             main(argv)
             warm.append(time.perf_counter() - t0)
@@ -81,7 +86,7 @@ def run(repeats: int = 7, out_dir=None) -> str:
         f"| fresh process, the whole command | {med['fresh']:.3f} | {min(fresh):.3f} |",
         f"| fresh interpreter importing numpy, scipy.linalg, numba | {med['base']:.3f} | "
         f"{min(base):.3f} |",
-        f"| fresh interpreter running one cached kernel (numba's start-up) | "
+        f"| fresh interpreter running one cached kernel (numba's start-up, library imported) | "
         f"{med['kernel']:.3f} | {min(kernel):.3f} |",
         f"| fresh interpreter importing the command line | {med['imports']:.3f} | "
         f"{min(imports):.3f} |",

@@ -65,9 +65,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "growth", help="time and peak memory for T up to 100,000 and layouts up to 6 x 6, "
         "every case measured",
         description="Time, peak memory and certified gap of the penalty allocation (step "
-        "horizon, exact whole trajectory, and the target-gap mode at gap 1e-3) for T up to "
-        "100,000 and layouts up to 6 x 6, each case in a fresh process, every case measured. "
-        "Writes growth_full.md and growth_full.json after every case.")
+        "horizon, exact whole trajectory, the target-gap mode at gap 1e-3, and one coarse "
+        "problem of 4000 samples) for T up to 100,000 and layouts up to 6 x 6, each case in a "
+        "fresh process, every case measured. Writes growth_full.md and growth_full.json after "
+        "every case.")
     _add_out(g, "growth")
     g.add_argument("--case-timeout", type=number(0.0, strict=True), default=3600.0, metavar="S",
                    help="timeout per case [s] (default 3600)")

@@ -149,6 +149,7 @@ def test_growth_study_quick(tmp_path):
     assert cases and all(c["status"] == "measured" for c in cases)
     text = (tmp_path / "growth_full.md").read_text()
     assert "none for the whole study" in text and not HISTORY.search(text)
+    assert "Partial" not in text
     for c in cases:
         assert f"| {c['layout']} | {c['n']} | {c['T']} | {c['horizon']} | measured |" in text
         if c["horizon"] == "trajectory":
@@ -196,8 +197,10 @@ def test_interrupted_growth_study_keeps_its_finished_cases(tmp_path, monkeypatch
     assert [(c["layout"], c["T"], c["horizon"]) for c in cases] == first
     assert all(c["status"] == "measured" for c in cases)
     text = (tmp_path / "growth_full.md").read_text()
-    for layout, T, hz in first:
-        assert f"| {layout} | 12 | {T} | {hz} | measured |" in text
+    total = len(growth.growth_cases(paper.BenchmarkConfig.quick()))
+    assert f"Partial: 2 of {total} cases" in text
+    for c in cases:
+        assert f"| {c['layout']} | {c['n']} | {c['T']} | {c['horizon']} | measured |" in text
 
 
 def test_estimate_scales_from_the_nearest_case():

@@ -183,21 +183,49 @@ def test_default_progress_draws_bars_only_on_a_terminal_with_a_size(monkeypatch,
     assert ("stage 1 (T = 30)" in stream.getvalue()) is drawn
 
 
-def test_stage2_a_little_above_the_cap_is_kept_while_stage1_stays_certified():
-    """A stage 2 whose V ends above the stage-1 cap by less than the gap tolerance, with the
-    stage-1 certificate still holding for that V, is kept: a larger M cannot do better than
-    the tolerance and costs a whole solve. (A cap of relative width 1e-15 makes the IPM's own
-    rounding exceed it.)"""
-    prob = synthetic_problem(T=40, n=12, seed=0)
-    settings = Settings(stage2_tolerance=1e-15, parallel_stages=False)
-    a = allocate(prob, "penalty", w=100.0, horizon="trajectory", settings=settings)
+@pytest.mark.parametrize("excess, kept", [(0.5, True), (2.0, False)])
+def test_stage2_a_little_above_the_cap_is_kept_while_stage1_stays_certified(monkeypatch,
+                                                                            excess, kept):
+    """A stage 2 whose forces end above the stage-1 cap (its ``S`` too) by less than the gap
+    tolerance, with the stage-1 bound still certifying their V, is kept without a re-solve
+    (a larger M cannot do better than the tolerance); twice the tolerance is re-solved.
+
+    The first stage-2 solve is replaced by exactly feasible forces with V at
+    ``cap (1 + excess gap_tol)``: a mix of the true stage-2 forces with those of a stage 2
+    whose weight is far too small (which trade the peak for the mean)."""
+    prob = synthetic_problem(T=20, n=12, seed=6)
+    w = 100.0
+    settings = Settings(parallel_stages=False)
+    weak = stage_module.solve_stage(prob, stage_module.TrajectoryObjective("penalty", w), 2,
+                                    "ipm", settings, penalty=1e-6).forces
+    from allocator.metrics import penalty_values
+
+    def doctor(args, kw, res):
+        if _stage_of(args) != 2 or calls_2:
+            return res
+        calls_2.append(1)
+        cap = kw["cap"]
+        target = cap * (1 + excess * settings.gap_tol)
+        lo, hi = 0.0, 1.0  # V of the mix grows from <= cap to far above it
+        assert penalty_values(weak, w).max() > target >= penalty_values(res.forces, w).max()
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            F = (1 - mid) * res.forces + mid * weak
+            lo, hi = (mid, hi) if penalty_values(F, w).max() < target else (lo, mid)
+        F = (1 - hi) * res.forces + hi * weak
+        return dataclasses.replace(res, forces=F, global_value=float(penalty_values(F, w).max()))
+
+    calls_2: list = []
+    _wrap_stage(monkeypatch, doctor)
+    a = allocate(prob, "penalty", w=w, horizon="trajectory", settings=settings, progress=False)
     report = a.trajectory
-    assert a.status is Status.OPTIMAL
-    assert 0 < report.stage2.cap_excess <= settings.gap_tol
-    assert len(report.stage2.tries) <= len(settings.stage2_penalty_retries)  # one left unused
-    V1 = report.stage1.objective
-    assert (a.V - report.stage1.bound) / a.V <= settings.gap_tol  # certified for V itself
-    assert a.V <= V1 * (1 + settings.gap_tol)
+    assert a.status is Status.OPTIMAL and report.stage1.gap <= settings.gap_tol
+    if kept:
+        assert len(report.stage2.tries) == 1
+        assert report.stage2.cap_excess == pytest.approx(excess * settings.gap_tol, rel=1e-3)
+        assert (a.V - report.stage1.bound) / a.V <= settings.gap_tol
+    else:
+        assert len(report.stage2.tries) >= 2 and report.stage2.cap_excess == 0.0
 
 
 def test_stage2_penalty_is_raised_until_V_keeps_the_stage1_optimum():

@@ -14,6 +14,8 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 
+from dynamics.textfile import write_text_atomic
+
 from ..common import (
     Progress,
     Reporter,
@@ -149,43 +151,46 @@ def run_growth(cfg: BenchmarkConfig, rep: Reporter, deadline: float,
     w = cfg.perf_w
     budget_end = min(time.perf_counter() + cfg.growth_budget_s, deadline)
     done, results = {}, []
-    for layout, T, hz in growth_cases(cfg):
-        M, N = (int(s) for s in layout.split("x"))
-        n = 6 * M * N
-        est = estimate(done, hz, T, n)
-        timeout = min(cfg.growth_case_timeout_s, budget_end - time.perf_counter())
-        entry = {"layout": layout, "T": T, "horizon": hz, "n": n, "w": w}
-        if timeout < 5:
-            entry.update(status="not run (growth budget exhausted)"
-                         + (", estimated" if est else ""), **(est or {}))
-            results.append(entry)
-            rep.skip(1)
-            continue
-        if est is not None and est["solve_s"] * 1.5 + 3 > timeout:
-            entry.update(status=f"not run (estimate exceeds the {timeout:.0f} s left), "
-                         "estimated", **est)
-            results.append(entry)
-            rep(f"growth: {layout} T = {T} {hz}: not run (estimated {est['solve_s']:.0f} s)")
-            continue
-        rep(f"growth: {layout} T = {T} horizon {hz} (timeout {timeout:.0f} s)")
-        status, res = run_in_subprocess(growth_case, (layout, T, hz, w), timeout)
-        if status == "ok":
-            entry.update(status="measured", **res)
-            done[(hz, T, n)] = res
-        elif status == "timeout":
-            entry.update(status=f"not completed within {timeout:.0f} s, estimated",
-                         **(est or {}))
-        else:
-            entry.update(status=f"failed: {res[:150]}", **(est or {}))
-        results.append(entry)
+    cases = growth_cases(cfg)
+    for layout, T, hz in cases:
+        results.append(_run_case(cfg, rep, done, budget_end, layout, T, hz, w))
         if on_case is not None:
-            on_case(_growth_result(cfg, w, results))
-    return _growth_result(cfg, w, results)
+            on_case(_growth_result(cfg, w, results, len(cases)))
+    return _growth_result(cfg, w, results, len(cases))
 
 
-def _growth_result(cfg: BenchmarkConfig, w: float, results: list) -> dict:
+def _run_case(cfg, rep, done, budget_end, layout, T, hz, w) -> dict:
+    """Run (or estimate) one case; a measured case is added to ``done``."""
+    M, N = (int(s) for s in layout.split("x"))
+    n = 6 * M * N
+    est = estimate(done, hz, T, n)
+    timeout = min(cfg.growth_case_timeout_s, budget_end - time.perf_counter())
+    entry = {"layout": layout, "T": T, "horizon": hz, "n": n, "w": w}
+    if timeout < 5:
+        entry.update(status="not run (growth budget exhausted)"
+                     + (", estimated" if est else ""), **(est or {}))
+        rep.skip(1)
+        return entry
+    if est is not None and est["solve_s"] * 1.5 + 3 > timeout:
+        entry.update(status=f"not run (estimate exceeds the {timeout:.0f} s left), "
+                     "estimated", **est)
+        rep(f"growth: {layout} T = {T} {hz}: not run (estimated {est['solve_s']:.0f} s)")
+        return entry
+    rep(f"growth: {layout} T = {T} horizon {hz} (timeout {timeout:.0f} s)")
+    status, res = run_in_subprocess(growth_case, (layout, T, hz, w), timeout)
+    if status == "ok":
+        entry.update(status="measured", **res)
+        done[(hz, T, n)] = res
+    elif status == "timeout":
+        entry.update(status=f"not completed within {timeout:.0f} s, estimated", **(est or {}))
+    else:
+        entry.update(status=f"failed: {res[:150]}", **(est or {}))
+    return entry
+
+
+def _growth_result(cfg: BenchmarkConfig, w: float, results: list, total: int) -> dict:
     budget = None if math.isinf(cfg.growth_budget_s) else cfg.growth_budget_s
-    return {"w": w, "cases": list(results), "budget_s": budget,
+    return {"w": w, "cases": list(results), "total_cases": total, "budget_s": budget,
             "case_timeout_s": cfg.growth_case_timeout_s, "memory": MEMORY_NOTE}
 
 
@@ -227,9 +232,10 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
     def write(growth: dict) -> dict:
         summary = {"machine": machine, "growth": growth,
                    "wall_time_s": time.perf_counter() - t0}
-        (out / "growth_full.md").write_text(growth_markdown(summary))
-        (out / "growth_full.json").write_text(json.dumps(summary, indent=1,
-                                                         default=json_default))
+        # each file replaced whole (a reader or an interruption never sees half a table)
+        write_text_atomic(out / "growth_full.md", growth_markdown(summary))
+        write_text_atomic(out / "growth_full.json",
+                          json.dumps(summary, indent=1, default=json_default))
         return summary
 
     with Reporter(progress, total=len(growth_cases(cfg))) as rep:

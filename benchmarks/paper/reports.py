@@ -150,7 +150,7 @@ def growth_markdown(summary: dict) -> str:
             f"problem on about {COARSE_SAMPLES} samples (`allocator.coarse.solve_coarse`), "
             "with the gap it certifies.",
             f"Memory: {g['memory']}.",
-            _budget_text(g), "",
+            _budget_text(g), *_partial_text(g), "",
             "| layout | n | T | horizon | status | build [s] | solve [s] | solve / sample [ms] |"
             " IPM iterations (stage 1+2) | stages in parallel | peak RSS delta [MB] |"
             " H [N] | U [N] | gap |",
@@ -171,6 +171,15 @@ def growth_markdown(summary: dict) -> str:
                    f"{_f(c.get('H'), '.2f')} | {_f(c.get('U'), '.4f')} | "
                    f"{_f(c.get('gap'), '.1e')} |")
     return "\n".join(out + [""]) + "\n"
+
+
+def _partial_text(g: dict) -> list[str]:
+    """A line saying that the table is incomplete, while cases are still to come."""
+    total = g.get("total_cases")
+    if total is None or len(g["cases"]) >= total:
+        return []
+    return ["", f"**Partial: {len(g['cases'])} of {total} cases** (the run is in progress or "
+            "was interrupted; the table is written after every case)."]
 
 
 def write_csv(path: Path, summary: dict) -> None:
