@@ -184,9 +184,11 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
     # multipliers suffices, without the IPM's projection to exact dual feasibility
     check = _certificate(problem, objective, slp, stage, settings) \
         if settings.ipm_certified_stop else None
+    # stage 1 stops at half the gap tolerance: the final certificate is that of stage 2's
+    # forces, whose V may exceed stage 1's by the cap's width and the IPM's residual
     sol = solve_staged(slp, settings, tol=tol, delta=delta, certify=stage == 1,
                        callback=callback, stop=stop, certificate=check,
-                       certificate_tol=settings.gap_tol,
+                       certificate_tol=settings.gap_tol * (0.5 if stage == 1 else 1.0),
                        # stage 2 must also hold S at the stage-1 value: the IPM's own test
                        certificate_alone=stage == 1, **kw)
     common = dict(status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
