@@ -293,3 +293,23 @@ def test_cosim_rows_are_confirmed_and_match_their_json(quick_run):
     assert f"{s['max_position_error_m'] * 1e6:.3f}" in md and "| yes |" in md
     summary = json.loads((quick_run / "summary.json").read_text())
     assert summary["cosim"]["1x2"]["force_error_max_N"] == s["force_error_max_N"]
+
+
+def test_target_gap_benchmark_meets_its_targets(tmp_path):
+    """``bench_target_gap`` reports, per target, forces whose certified gap meets it and whose
+    V is above the exact optimum by no more than that gap."""
+    import json
+
+    from allocator import allocate
+    from benchmarks import bench_target_gap
+
+    text = bench_target_gap.run(lengths=(300, 628), gaps=(1e-3,), out_dir=tmp_path)
+    rows = json.loads((tmp_path / "target_gap.json").read_text())["rows"]
+    assert [(r["T"], r["status"]) for r in rows] == [(300, "ok"), (628, "ok")]
+    for r in rows:
+        assert r["gap"] <= r["gap_target"]
+        exact = allocate(paper.load_problem("2x2", r["T"]), "penalty", w=bench_target_gap.W,
+                         horizon="trajectory", progress=False)
+        assert exact.V * (1 - 1e-7) <= r["V"] <= exact.V * (1 + r["gap"]) / (1 - 1e-7)
+        assert f"| 0.001 | {r['T']:,} |" in text
+    assert "grows" in text and not HISTORY.search(text)

@@ -39,18 +39,20 @@ MEMORY_NOTE = ("peak RSS (resource.getrusage ru_maxrss) of a fresh spawned proce
 """How the memory column is measured (quoted in the tables)."""
 
 
-def growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
+def growth_case(layout: str, T: int, horizon: str, w: float,
+                fast_gap: float = FAST_GAP) -> dict:
     """One growth case, meant to run in a fresh process: build, allocate, time, peak memory.
 
     One-time costs of a fresh process (numba kernels loaded from their cache or compiled) are
-    paid on an 8-sample problem first and reported apart (``warmup_s``).
+    paid on an 8-sample problem first and reported apart (``warmup_s``). ``fast_gap`` is the
+    target gap of the ``fast`` and ``coarse`` horizons.
     """
     from allocator import Settings, allocate
 
     kw = ({"solver": "ipm", "settings": Settings(gap_tol=GROWTH_GAP_TOL), "progress": False}
           if horizon == "trajectory" else {})
     if horizon == "fast":  # the target-gap mode: coarse problems, stage 1 only
-        kw = {"gap": FAST_GAP}
+        kw = {"gap": fast_gap}
     hz = "trajectory" if horizon in ("fast", "coarse") else horizon
     t0 = time.perf_counter()
     allocate(load_problem(layout, prefix=8), "penalty", w=w, horizon=hz, **kw)
@@ -61,7 +63,7 @@ def growth_case(layout: str, T: int, horizon: str, w: float) -> dict:
         from allocator.coarse import solve_coarse
 
         stride = math.ceil(T / COARSE_SAMPLES)
-        a, t_solve = timed(solve_coarse, prob, w, stride, Settings(gap_tol=FAST_GAP))
+        a, t_solve = timed(solve_coarse, prob, w, stride, Settings(gap_tol=fast_gap))
         a.info["stride"] = stride
     else:
         a, t_solve = timed(allocate, prob, "penalty", w=w, horizon=hz, **kw)
