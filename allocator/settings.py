@@ -89,8 +89,9 @@ class Settings:
     """Refinement steps of every stage-1 direction (stage 1 carries the certificate)."""
     ipm_certified_stop: bool = True
     """Stop each trajectory stage's IPM as soon as its certified gap (a valid dual bound from
-    the iterate's multipliers against its forces) is within ``gap_tol``; ``False`` stops on the
-    IPM's own gap and residuals at ``ipm_tol``."""
+    the iterate's multipliers against its forces) is within ``gap_tol`` (stage 1: half of it,
+    the rest being left for stage 2's forces); ``False`` stops on the IPM's own gap and
+    residuals at ``ipm_tol``."""
     ipm_certify_extra: int = 5
     """Iterations the IPM may run on after its own test holds, while it waits for the certified
     gap to reach ``gap_tol`` (then it stops with what it has; the gap is reported)."""
