@@ -13,16 +13,17 @@ the ``gap=1e-3`` rows.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
 from benchmarks.common import (
-    default_out_dir,
-    json_default,
+    Reporter,
+    case_outcome,
     machine_info,
     machine_markdown,
+    prepare_out_dir,
     run_in_subprocess,
+    write_summary,
 )
 from benchmarks.paper.growth import MEMORY_NOTE, growth_case
 
@@ -30,29 +31,35 @@ W = 500.0
 
 
 def run(lengths=(10_000, 100_000), gaps=(1e-3, 1e-4), timeout_s: float = 1800.0,
-        out_dir=None) -> str:
+        out_dir=None, progress=True) -> str:
     """Measure every (gap, T) case and return the Markdown report (also written to files)."""
+    out = prepare_out_dir(out_dir, "target_gap")
     t0 = time.perf_counter()
     rows = []
-    for gap in gaps:
-        for T in lengths:
-            print(f"[{time.strftime('%H:%M:%S')}] gap {gap:g}, T = {T:,}", file=sys.stderr,
-                  flush=True)
+    cases = [(gap, T) for gap in gaps for T in lengths]
+    with Reporter(progress, total=len(cases)) as rep:
+        for gap, T in cases:
+            rep(f"target gap {gap:g}, T = {T:,}")
             status, res = run_in_subprocess(growth_case, ("2x2", T, "fast", W, gap), timeout_s)
-            rows.append({"gap_target": gap, "T": T, "status": status,
-                         **(res if status == "ok" else {"error": res})})
+            rows.append({"gap_target": gap, "status": status,
+                         **case_outcome(status, res, timeout_s, T=T)})
+        text = _markdown(rows, gaps, time.perf_counter() - t0)
+        write_summary(out, "target_gap", {"machine": machine_info(), "rows": rows}, text)
+        rep.done(f"results in {out}")
+    return text
+
+
+def _markdown(rows: list, gaps, wall_s: float) -> str:
     lines = ["# Target-gap mode at long T", "", *machine_markdown(machine_info()),
              f"2 x 2, paper trajectory resampled to T samples, penalty w = {W:g}: "
              "`allocate(problem, 'penalty', w=500, horizon='trajectory', gap=g)`, each case in a "
              f"fresh process. Memory: {MEMORY_NOTE}. Command: `python -m "
-             "benchmarks.bench_target_gap`; wall time "
-             f"{time.perf_counter() - t0:.0f} s.", "",
+             f"benchmarks.bench_target_gap`; wall time {wall_s:.0f} s.", "",
              "| target gap | T | solve [s] | build [s] | stride: IPM iterations | peak RSS delta "
              "[MB] | V [N] | certified gap |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["status"] != "ok":
-            lines.append(f"| {r['gap_target']:g} | {r['T']:,} | {r['status']}: "
-                         f"{str(r.get('error'))[:120]} | | | | | |")
+            lines.append(f"| {r['gap_target']:g} | {r['T']:,} | {r['status']} | | | | | |")
             continue
         lines.append(f"| {r['gap_target']:g} | {r['T']:,} | {r['solve_s']:.2f} | "
                      f"{r['build_s']:.2f} | {r['iterations']} | {r['peak_rss_delta_mb']:,.0f} | "
@@ -66,16 +73,7 @@ def run(lengths=(10_000, 100_000), gaps=(1e-3, 1e-4), timeout_s: float = 1800.0,
             lines.append(f"- target {gap:g}: time from T = {T0:,} to {T1:,} grows "
                          f"{s1 / s0:.1f}x (T grows {T1 / T0:.0f}x).")
     lines.append("")
-    text = "\n".join(lines)
-    out = default_out_dir("target_gap") if out_dir is None else out_dir
-    from pathlib import Path
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "target_gap.md").write_text(text)
-    (out / "target_gap.json").write_text(json.dumps({"machine": machine_info(), "rows": rows},
-                                                    indent=1, default=json_default))
-    return text
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:

@@ -166,11 +166,14 @@ def run_in_subprocess(func: Callable, args: tuple, timeout: float) -> tuple[str,
 
 # ----------------------------------------------------------------------------- machine
 def write_summary(out: Path, stem: str, summary: dict, markdown: str) -> None:
-    """``<stem>.json`` (the summary) and ``<stem>.md`` (its table) in ``out``."""
+    """``<stem>.json`` (the summary) and ``<stem>.md`` (its table) in ``out``, each replaced
+    whole (a reader, or an interruption, never sees half a file)."""
     import json
 
-    (out / f"{stem}.json").write_text(json.dumps(summary, indent=1, default=json_default))
-    (out / f"{stem}.md").write_text(markdown)
+    from dynamics.textfile import write_text_atomic
+
+    write_text_atomic(out / f"{stem}.json", json.dumps(summary, indent=1, default=json_default))
+    write_text_atomic(out / f"{stem}.md", markdown)
 
 
 def case_outcome(status: str, res, timeout: float, **case) -> dict:

@@ -42,9 +42,7 @@ def run(args) -> int:
     if uses_banded_ipm(args.method, kw):
         announce_compilation()
     problem, dyn, times = build_problem(args, args.lower, args.upper, args.leg_max_mutation)
-    from allocator.progress import usable_terminal
-
-    res = allocate(problem, args.method, progress=usable_terminal(sys.stderr), **kw)
+    res = allocate(problem, args.method, **kw)  # progress bars on a usable terminal
     data = np.column_stack([problem.t, res.forces])
     write_csv_atomic(args.out, ["t", *dyn.labels], data)
     if not args.quiet:

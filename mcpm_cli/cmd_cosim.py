@@ -97,9 +97,7 @@ def _forces(args, model, traj, problem):
 
     method = args.method or "penalty"
     kw = allocation_kwargs(args, method, w_default=500.0)
-    from allocator.progress import usable_terminal
-
-    res = allocate(problem, method, progress=usable_terminal(sys.stderr), **kw)
+    res = allocate(problem, method, **kw)  # progress bars on a usable terminal
     what = f"{method}" + (f", w = {kw['w']:g}, horizon {kw['horizon']}, "
                           f"{kw.get('optimizer', 'exact')}" if "w" in kw else "")
     return res.forces, f"allocation: {what}"

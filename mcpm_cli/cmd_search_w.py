@@ -65,7 +65,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the search and print a summary (text or JSON); exit 3 if no ``w`` meets ``K``."""
-    from allocator.progress import usable_terminal
     from allocator.search import WeightSearchError, search_penalty_weight
 
     from .common import UsageError, build_problem
@@ -83,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
             optimizer=args.optimizer,
             seed=seed,
             compare=not args.no_compare,
-            progress=usable_terminal(sys.stderr),
-        )
+        )  # a bar over the grid on a usable terminal
     except WeightSearchError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_INFEASIBLE

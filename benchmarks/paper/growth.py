@@ -8,24 +8,21 @@ measures every case.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
 
-from dynamics.textfile import write_text_atomic
-
 from ..common import (
     Progress,
     Reporter,
-    json_default,
     load_problem,
     machine_info,
     maxrss_mb,
     prepare_out_dir,
     run_in_subprocess,
     timed,
+    write_summary,
 )
 from .config import COARSE_SAMPLES, FAST_GAP, GROWTH_GAP_TOL, BenchmarkConfig
 from .reports import growth_markdown
@@ -234,10 +231,7 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
     def write(growth: dict) -> dict:
         summary = {"machine": machine, "growth": growth,
                    "wall_time_s": time.perf_counter() - t0}
-        # each file replaced whole (a reader or an interruption never sees half a table)
-        write_text_atomic(out / "growth_full.md", growth_markdown(summary))
-        write_text_atomic(out / "growth_full.json",
-                          json.dumps(summary, indent=1, default=json_default))
+        write_summary(out, "growth_full", summary, growth_markdown(summary))
         return summary
 
     with Reporter(progress, total=len(growth_cases(cfg))) as rep:
