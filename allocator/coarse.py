@@ -39,14 +39,15 @@ import numpy as np
 
 from .bound import bound_terms
 from .errors import InfeasibleError, NotOptimalError
-from .metrics import penalty_values
+from .metrics import peak_force, penalty_values
 from .problem import AllocationProblem
 from .result import Allocation, Certificate, Status
 from .settings import Settings
 from .stage import TrajectoryObjective, solve_stage
 from .step import StepAllocator
 
-__all__ = ["coarse_problem", "interpolate_forces", "solve_coarse", "solve_to_gap"]
+__all__ = ["coarse_problem", "interpolate_forces", "peak_lower_bounds", "solve_coarse",
+           "solve_to_gap"]
 
 _log = logging.getLogger(__name__)
 
@@ -112,12 +113,12 @@ def solve_coarse(problem: AllocationProblem, w: float, stride: int,
         raise _infeasible(problem)
     F = interpolate_forces(problem, idx, res.forces)
     V_ub = float(penalty_values(F, w).max())
-    bound = _fine_bound(problem, coarse, idx, res, w, stride, V_ub, settings)
+    bound = _fine_bound(problem, coarse, idx, res, w, stride, V_ub, peak_force(F), settings)
     return _certified(problem, F, w, bound, settings, f"shifted coarse problem, stride {stride}",
                       res.iterations, build, time.perf_counter() - t0 - build)
 
 
-def _fine_bound(problem, coarse, idx, res, w, stride, V_ub, settings) -> float:
+def _fine_bound(problem, coarse, idx, res, w, stride, V_ub, H_ub, settings) -> float:
     """The lower bound on the fine ``V*`` from the coarse multipliers (module docstring)."""
     from .formulations.staged import staged_multipliers
 
@@ -136,11 +137,22 @@ def _fine_bound(problem, coarse, idx, res, w, stride, V_ub, settings) -> float:
     weigh = gamma[owner] > 1e-9 * gamma.sum()
     H_min = np.zeros(T)
     if weigh.any():
-        # each sample's min-max peak, bounded from below by its LP's dual (certified)
+        # each sample's min-max peak, bounded from below by weak duality with the optimal
+        # dynamics multipliers of the coarse samples that close and open its interval (exact
+        # per-sample LPs on the coarse grid only; the bound holds for any multipliers)
+        js = np.unique(owner[weigh])
+        ends = np.unique(np.r_[js, np.maximum(js - 1, 0)])
         alloc = StepAllocator(problem.n_forces, 0.0, force_scale=problem.force_scale,
                               tol=settings.gap_tol)
-        for t in np.flatnonzero(weigh):
-            H_min[t] = max(alloc.step(problem.J[t], problem.b[t]).bound, 0.0)
+        Y = np.zeros((idx.size, 6))
+        for j in ends:
+            Y[j] = alloc.step(problem.J[idx[j]], problem.b[idx[j]]).dynamics_dual
+        rows = np.flatnonzero(weigh)
+        j = owner[rows]
+        price = H_ub[rows]  # the fine forces' peaks: where a force bound is worth charging
+        H_min[rows] = np.maximum(peak_lower_bounds(problem, rows, Y[j], price),
+                                 peak_lower_bounds(problem, rows, Y[np.maximum(j - 1, 0)],
+                                                   price))
     U_bar = np.maximum(V_ub - H_min, 0.0) / w
     if problem.max_mutation is not None:
         U_bar = np.minimum(U_bar, problem.max_mutation.max(axis=1))
@@ -153,6 +165,44 @@ def _fine_bound(problem, coarse, idx, res, w, stride, V_ub, settings) -> float:
     out = [(t.budget - float(np.dot(t.gamma, c))) / t.gamma.sum()
            for t in (terms, neg) if t.gamma.sum() > 0]
     return max(out)
+
+
+def peak_lower_bounds(problem: AllocationProblem, rows: np.ndarray, y: np.ndarray,
+                      price: float | np.ndarray) -> np.ndarray:
+    r"""Valid lower bounds [N] on the least peak force of each sample ``rows`` alone, from any
+    dynamics multipliers ``y`` (len(rows), 6) (weak duality; 0 where they say nothing).
+
+    For forces with :math:`J_t \tau_t = b_t`, :math:`y \cdot b_t = g \cdot \tau_t` with
+    :math:`g = J_t^\top y`; each :math:`g_k \tau_k` is at most :math:`|g_k| H_t`, or
+    :math:`g_k` times the force bound in its direction where that is finite and cheaper at
+    ``price`` [N] (a peak force near the sample's; scalar or per row; either charge is valid,
+    and at the sample's own peak force and optimal multipliers the bound is tight). So :math:`H_t \ge (y \cdot b_t - \Phi_t) / \|g_{rest}\|_1`.
+    Both signs of ``y`` are tried. Costs :math:`O(|rows|\, n)`.
+    """
+    J, b = problem.J[rows], problem.b[rows]
+    g0 = np.einsum("tin,ti->tn", J, y)
+    k0 = np.einsum("ti,ti->t", y, b)
+    up = None if problem.upper is None else problem.upper[rows]
+    lo = None if problem.lower is None else problem.lower[rows]
+    best = np.zeros(rows.size)
+    price = np.broadcast_to(np.asarray(price, dtype=float), (rows.size,))[:, None]
+    for sign in (1.0, -1.0):
+        g, kappa = sign * g0, sign * k0
+        phi = np.zeros(rows.size)
+        rest = np.abs(g)
+        if up is not None or lo is not None:
+            hi_ = np.full_like(g, np.inf) if up is None else up
+            lo_ = np.full_like(g, -np.inf) if lo is None else lo
+            at = np.where(g > 0, hi_, np.where(g < 0, lo_, 0.0))
+            with np.errstate(invalid="ignore"):
+                charged = np.isfinite(at) & (g * at <= np.abs(g) * price)
+            phi = np.sum(np.where(charged, g * np.where(charged, at, 0.0), 0.0), axis=1)
+            rest = np.where(charged, 0.0, rest)
+        den = rest.sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            val = np.where(den > 0, (kappa - phi) / den, 0.0)
+        best = np.maximum(best, val)
+    return best
 
 
 def _infeasible(problem: AllocationProblem) -> InfeasibleError:
@@ -190,10 +240,11 @@ def _certified(problem, F, w, bound, settings, source, iterations, build, solve)
 
 def solve_to_gap(problem: AllocationProblem, w: float, gap: float,
                  settings: Settings | None = None) -> Allocation:
-    """Forces with a certified gap at most ``gap``: coarse problems, stride halved until the
-    gap holds (stride 1: the exact stage 1 stopped at ``gap``).
+    """Forces with a certified gap at most ``gap``: coarse problems, their stride reduced until
+    the gap holds (stride 1: the exact stage 1 stopped at ``gap``).
 
-    The first stride is ``ceil(T / settings.coarse_samples)``.
+    The first stride is ``ceil(T / settings.coarse_samples)``; each next one is scaled by
+    ``0.85 gap / reached`` (at least one less), from the gap the last one certified.
 
     Raises
     ------
@@ -216,4 +267,21 @@ def solve_to_gap(problem: AllocationProblem, w: float, gap: float,
         if stride == 1:
             raise NotOptimalError("ipm", f"certified gap {a.gap:.2e} exceeds the target "
                                   f"{gap:g} at stride 1")
-        stride = max(1, stride // 2)
+        stride = _next_stride(stride, a.gap, gap)
+
+
+def _next_stride(stride: int, reached: float, target: float) -> int:
+    """The stride to try after ``stride`` certified only ``reached`` (> ``target``).
+
+    The certified gap shrinks at least in proportion to the stride (its shift sums the
+    mutation bound over an interval; measured faster still, ``docs/methods.md``), so
+    ``stride target / reached`` with a margin of 0.85 should meet the target in one more
+    solve; halving where the gap says nothing (no certificate).
+    """
+    if not np.isfinite(reached) or reached <= 0:
+        return max(1, stride // 2)
+    guess = math.floor(stride * _STRIDE_MARGIN * target / reached)
+    return max(1, min(stride - 1, guess))
+
+
+_STRIDE_MARGIN = 0.85

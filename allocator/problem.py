@@ -224,8 +224,15 @@ class AllocationProblem:
 
     @cached_property
     def force_scale(self) -> float:
-        """A force unit for scaling solvers [N]: the peak least-norm force (at least 1 N)."""
-        return float(max(np.abs(self.least_norm).max(), 1.0))
+        """A force unit for scaling solvers [N]: the peak least-norm force (at least 1 N).
+
+        Computed from :math:`J_t^\top (J_t J_t^\top)^{-1} b_t` (batched 6 x 6 solves), so that
+        asking for the scale does not pay for the null-space split (an SVD per sample), which a
+        coarse solve of a long trajectory never needs on the fine grid.
+        """
+        JJt = np.einsum("tin,tjn->tij", self.J, self.J)
+        y = np.linalg.solve(JJt, self.b[..., None])[..., 0]
+        return float(max(np.abs(np.einsum("tin,ti->tn", self.J, y)).max(), 1.0))
 
     def sample(self, t: int) -> AllocationProblem:
         """The one-sample problem at index ``t`` (bounds kept, mutation bound dropped)."""

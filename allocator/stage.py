@@ -190,7 +190,10 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
                        callback=callback, stop=stop, certificate=check,
                        certificate_tol=settings.gap_tol * (0.5 if stage == 1 else 1.0),
                        # stage 2 must also hold S at the stage-1 value: the IPM's own test
-                       certificate_alone=stage == 1, **kw)
+                       certificate_alone=stage == 1,
+                       # stage 2's M S dwarfs mean V, whose certificate the dual residual of
+                       # the last iterations spoils: certify the projected multipliers too
+                       certificate_projected=stage == 2, **kw)
     common = dict(status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
                   build_time=build_time, tight_primal=tight_primal, penalty=penalty)
     if sol.status == Status.INFEASIBLE:

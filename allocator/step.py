@@ -40,6 +40,10 @@ class StepResult:
     residual : float [N]
         ``max |J_t tau_t - b_t|``.
     iterations : int
+    dynamics_dual : (6,) or None
+        Multipliers of :math:`J_t \tau_t = b_t` (scaled units; only their direction matters):
+        by weak duality they bound the peak force of any sample whose dynamics they are
+        applied to (:func:`allocator.coarse.peak_lower_bounds`).
     """
 
     forces: np.ndarray
@@ -50,6 +54,7 @@ class StepResult:
     gap: float
     residual: float
     iterations: int
+    dynamics_dual: np.ndarray | None = None
 
 
 class StepAllocator:
@@ -158,7 +163,8 @@ class StepAllocator:
         self._prev = tau.copy()
         self.samples += 1
         return StepResult(tau * self.scale, H * self.scale, U * self.scale, V * self.scale,
-                          bound * self.scale, max(gap, 0.0), res * self.scale, iters)
+                          bound * self.scale, max(gap, 0.0), res * self.scale, iters,
+                          np.array(lam_r[:6], dtype=float))
 
     # ------------------------------------------------------------------ backends
     def _infeasible(self, detail: str):

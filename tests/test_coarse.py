@@ -104,3 +104,77 @@ def test_gap_applies_to_the_penalty_trajectory_only(fine):
         assert err.value.argument == "gap"
     with pytest.raises(InvalidProblemError):
         allocate(prob, "penalty", w=W, horizon="trajectory", gap=1e-9)
+
+
+def _exact_peak(prob, t):
+    """The least peak force of sample ``t`` alone (with its bounds), by HiGHS."""
+    from scipy.optimize import linprog
+
+    n = prob.n_forces
+    c = np.r_[np.zeros(n), 1.0]
+    A_ub = np.block([[np.eye(n), -np.ones((n, 1))], [-np.eye(n), -np.ones((n, 1))]])
+    lo = None if prob.lower is None else prob.lower[t]
+    up = None if prob.upper is None else prob.upper[t]
+    bounds = [(None if lo is None or not np.isfinite(lo[k]) else lo[k],
+               None if up is None or not np.isfinite(up[k]) else up[k]) for k in range(n)]
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(2 * n),
+                  A_eq=np.c_[prob.J[t], np.zeros(6)], b_eq=prob.b[t],
+                  bounds=bounds + [(0, None)], method="highs")
+    assert res.status == 0
+    return res.fun
+
+
+@pytest.mark.parametrize("limits", [False, True])
+def test_peak_bounds_hold_for_any_multipliers_and_are_tight_at_the_samples_own(limits):
+    """Weak duality per sample: random dynamics multipliers never bound the peak force above
+    the exact optimum (HiGHS), and the sample's own optimal multipliers are tight."""
+    from allocator.coarse import peak_lower_bounds
+    from allocator.step import StepAllocator
+
+    prob = synthetic_problem(T=40, n=12, seed=3, limits=limits)
+    exact = np.array([_exact_peak(prob, t) for t in range(prob.n_samples)])
+    rows = np.arange(prob.n_samples)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        lb = peak_lower_bounds(prob, rows, rng.standard_normal((rows.size, 6)),
+                               float(exact.max()))
+        assert np.all(lb <= exact * (1 + 1e-12) + 1e-12)
+    alloc = StepAllocator(prob.n_forces, 0.0, force_scale=prob.force_scale, lower=None
+                          if prob.lower is None else prob.lower[0], upper=None
+                          if prob.upper is None else prob.upper[0])
+    Y = np.array([alloc.step(prob.J[t], prob.b[t], lower=None if prob.lower is None else
+                             prob.lower[t], upper=None if prob.upper is None else
+                             prob.upper[t]).dynamics_dual for t in rows])
+    own = peak_lower_bounds(prob, rows, Y, exact)  # priced at each sample's own peak
+    assert np.all(own <= exact * (1 + 1e-12) + 1e-12)
+    assert np.all(own >= exact * (1 - 1e-8))
+
+
+def test_peak_bounds_from_the_neighbouring_samples_multipliers_are_nearly_tight(fine):
+    """On the paper trajectory (1,500 samples) the multipliers of sample t - 1, as the coarse
+    bound uses those of the coarse samples around an interval, bound sample t's peak force
+    from below, to within 1e-3."""
+    from allocator.coarse import peak_lower_bounds
+    from allocator.step import StepAllocator
+
+    prob, _ = fine
+    rows = np.arange(0, prob.n_samples - 1, 25)
+    exact = np.array([_exact_peak(prob, t) for t in rows + 1])
+    alloc = StepAllocator(prob.n_forces, 0.0, force_scale=prob.force_scale)
+    Y = np.array([alloc.step(prob.J[t], prob.b[t]).dynamics_dual for t in rows])
+    lb = peak_lower_bounds(prob, rows + 1, Y, float(exact.max()))
+    assert np.all(lb <= exact * (1 + 1e-12))
+    assert np.all(lb >= exact * (1 - 1e-3))
+
+
+def test_each_next_stride_is_smaller_and_scaled_to_the_gap_still_missing():
+    from allocator.coarse import _next_stride
+
+    assert _next_stride(25, 1.22e-4, 1e-4) == 17  # 25 * 0.85 / 1.22
+    assert _next_stride(3, 5.6e-4, 1e-4) == 1
+    assert _next_stride(10, 1.01e-4, 1e-4) == 8
+    assert _next_stride(2, 1.0001e-4, 1e-4) == 1
+    assert _next_stride(16, np.inf, 1e-4) == 8  # no certificate: halve
+    for k in range(2, 60):
+        for reached in (1.0001e-4, 2e-4, 1e-3, 1e-1):
+            assert 1 <= _next_stride(k, reached, 1e-4) < k

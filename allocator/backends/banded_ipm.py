@@ -505,6 +505,21 @@ def _initial_point(op: _Op, e: np.ndarray, c: np.ndarray, cg: float):
     return y, s, np.maximum(w, floor), np.maximum(lam, 1e-2)
 
 
+def _projected(op: _Op, lam: np.ndarray, c: np.ndarray, cg: float) -> np.ndarray | None:
+    r"""``lam`` projected onto :math:`A^\top\lambda + c = 0` with weights :math:`\lambda`:
+    :math:`\lambda - \Lambda A (A^\top \Lambda A)^{-1} (A^\top\lambda + c)` (``None`` if the
+    factorisation fails). Entries may turn slightly negative; a caller's weak-duality bound
+    clips or charges them."""
+    ry, rs = op.apply_t(lam)
+    try:
+        fac = op.factor(lam, reg=1e-14)
+        vy, vs = _normal_solve(op, lam, fac, ry + c, rs + cg, refine=2)
+    except NumericalError:
+        return None
+    out = lam - lam * op.apply(vy, vs)
+    return out if np.isfinite(out).all() else None
+
+
 def _certified_dual(
     op: _Op, lam: np.ndarray, w: np.ndarray, e: np.ndarray, c: np.ndarray, cg: float
 ) -> float:
@@ -635,6 +650,7 @@ def solve_staged(
     certificate: Callable[[np.ndarray, float, np.ndarray], float] | None = None,
     certificate_tol: float | None = None,
     certificate_alone: bool = True,
+    certificate_projected: bool = False,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -690,6 +706,12 @@ def solve_staged(
         at ``tol``. ``certificate_alone=False`` stops only where the IPM's own test holds as
         well (for a certificate that does not cover everything the caller needs of the
         iterate).
+    certificate_projected : bool
+        Where the IPM's own gap is below ``tol`` and the certificate still misses
+        ``certificate_tol``, also certify the multipliers projected onto
+        :math:`A^\top\lambda + c = 0` (weights :math:`\lambda`, one factorisation) and keep the better of the two. It removes the dual
+        residual that the last iterations leave where the objective mixes two scales (stage 2's
+        ``M S + mean V``).
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -717,6 +739,7 @@ def solve_staged(
         certificate=certificate,
         certificate_tol=certificate_tol,
         certificate_alone=certificate_alone,
+        certificate_projected=certificate_projected,
     )
     t0 = time.perf_counter()
     its = 0
@@ -736,7 +759,8 @@ def solve_staged(
 def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: float | None,
                 max_iter: int, delta: float, refine: int | None, refine_gap: float | None,
                 certify: bool, callback, stop=None, certificate=None,
-                certificate_tol=None, certificate_alone=True) -> StagedSolution:
+                certificate_tol=None, certificate_alone=True,
+                certificate_projected=False) -> StagedSolution:
     """One interior-point solve (see :func:`solve_staged`)."""
     certificate_tol = tol if certificate_tol is None else certificate_tol
     n_correctors = settings.ipm_correctors
@@ -799,9 +823,16 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                 stall += 1
             if certificate is not None and gap <= settings.ipm_certify_below:
                 cgap = certificate(y, s, lam)
+                lam_c = lam
+                if certificate_projected and gap <= tol and cgap > certificate_tol:
+                    lam_p = _projected(op, lam, c, cg)
+                    pgap = np.inf if lam_p is None else certificate(y, s, lam_p)
+                    log.debug("    certified gap %.2e, projected %.2e", cgap, pgap)
+                    if pgap < cgap:
+                        cgap, lam_c = pgap, lam_p
                 log.debug("    certified gap %.2e", cgap)
                 if certified_best is None or cgap < certified_best["cgap"]:
-                    certified_best = dict(merit=merit, y=y, s=s, w=w, lam=lam, gap=gap,
+                    certified_best = dict(merit=merit, y=y, s=s, w=w, lam=lam_c, gap=gap,
                                           pres=pres, dres=dres, it=it, cgap=cgap)
                 converged = gap <= tol and pres <= ptol and dres <= dual_tol
                 if cgap <= certificate_tol and (certificate_alone or converged):
@@ -849,8 +880,13 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
         status = Status.NUMERICAL_ERROR
     if status in (Status.INFEASIBLE, Status.UNBOUNDED) or best is None:
         return _finish(slp, t0, status, it, None, -np.inf, False)
-    if certified_best is not None and certified_best["cgap"] <= certificate_tol:
-        best = certified_best  # certified by the caller, though the IPM's own test failed
+    if certified_best is not None and (
+            certified_best["cgap"] <= certificate_tol
+            or (certified_best["gap"] <= tol and certified_best["pres"] <= ptol
+                and certified_best["dres"] <= dual_tol)):
+        # certified by the caller (though the IPM's own test may fail), or the best certified
+        # of the iterates that pass the IPM's own test
+        best = certified_best
     if status != Status.OPTIMAL:
         ok = best["gap"] <= tol and best["pres"] <= ptol and best["dres"] <= dual_tol
         status = Status.OPTIMAL if ok else status
