@@ -482,3 +482,59 @@ def test_callback_sees_every_iteration_and_changes_nothing():
     assert calls[-1][1] == pytest.approx(a.gap, rel=1e-12)
     assert all(np.isfinite(c[1:]).all() for c in calls)
     np.testing.assert_array_equal(a.y, b.y)
+
+
+@pytest.fixture(scope="module")
+def stage2_weighted(paper_dynamics):
+    """Stage 2 of 2 x 2 (paper trajectory, w = 500) in its weighted form, and its problem."""
+    from allocator.stage import TrajectoryObjective
+
+    dyn = paper_dynamics("2x2", 628)
+    prob = AllocationProblem(dyn.J, dyn.b)
+    slp = build_penalty_trajectory(prob, 500.0, stage=2, cap=None, cap_penalty=1000.0,
+                                   stage2="weighted")
+    return prob, TrajectoryObjective("penalty", w=500.0), slp
+
+
+def test_projected_multipliers_are_dual_feasible_to_rounding(stage2_weighted):
+    """Multipliers carrying a dual residual (the IPM's, perturbed by 1e-6 relative) projected
+    with weights lam satisfy A^T lam + c = 0 a thousand times better, and their certified
+    stage-2 gap is tighter than the perturbed multipliers'."""
+    from allocator.stage import certified_gap
+
+    prob, obj, slp = stage2_weighted
+    sol = solve_staged(slp, Settings(), tol=1e-9, certify=False)
+    st = Settings()
+    op = banded_ipm._operator(slp, st)
+    c, cg = np.asarray(slp.c, float), float(slp.c_glob)
+    lam = sol.lam * (1 + 1e-6 * np.random.default_rng(0).standard_normal(sol.lam.shape))
+
+    def residual(l):
+        ry, rs = op.apply_t(l)
+        return max(np.abs(ry + c).max(), abs(rs + cg))
+
+    proj = banded_ipm._projected(op, lam, c, cg)
+    assert residual(proj) <= 1e-3 * residual(lam)
+    raw = certified_gap(prob, obj, slp, 2, sol.y, lam, 1e-7)
+    assert certified_gap(prob, obj, slp, 2, sol.y, proj, 1e-7) < 0.1 * raw
+
+
+def test_stage2_returns_its_best_certified_iterate_among_the_converged(stage2_weighted):
+    """With a certificate it cannot meet, the IPM runs its extra iterations and returns the
+    converged iterate (own test at tol) whose certificate, raw or projected, was smallest."""
+    from allocator.stage import certified_gap
+
+    prob, obj, slp = stage2_weighted
+    seen = []
+
+    def check(y, s, lam):
+        g = certified_gap(prob, obj, slp, 2, y, lam, 1e-7)
+        seen.append(g)
+        return g
+
+    sol = solve_staged(slp, Settings(), tol=1e-9, certify=False, certificate=check,
+                       certificate_tol=1e-16, certificate_alone=False,
+                       certificate_projected=True)
+    assert sol.status == Status.OPTIMAL and sol.gap <= 1e-9
+    returned = certified_gap(prob, obj, slp, 2, sol.y, sol.lam, 1e-7)
+    assert returned == min(seen)
