@@ -176,7 +176,8 @@ def peak_lower_bounds(problem: AllocationProblem, rows: np.ndarray, y: np.ndarra
     :math:`g = J_t^\top y`; each :math:`g_k \tau_k` is at most :math:`|g_k| H_t`, or
     :math:`g_k` times the force bound in its direction where that is finite and cheaper at
     ``price`` [N] (a peak force near the sample's; scalar or per row; either charge is valid,
-    and at the sample's own peak force and optimal multipliers the bound is tight). So :math:`H_t \ge (y \cdot b_t - \Phi_t) / \|g_{rest}\|_1`.
+    and at the sample's own peak force and optimal multipliers the bound is tight). So
+    :math:`H_t \ge (y \cdot b_t - \Phi_t) / \|g_{rest}\|_1`.
     Both signs of ``y`` are tried. Costs :math:`O(|rows|\, n)`.
     """
     J, b = problem.J[rows], problem.b[rows]

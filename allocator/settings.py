@@ -98,6 +98,10 @@ class Settings:
     ipm_certify_below: float = 1e-4
     """Relative gap of the IPM's iterate below which a caller's certificate test is asked at
     every iteration (the whole-trajectory stages stop as soon as their certified gap holds)."""
+    ipm_fixed_global_iter: int = 20
+    """Iteration limit of stage 2's continuation with ``S`` fixed at its value, run when the
+    weighted stage 2's certificate misses ``gap_tol`` (``fix_global`` of
+    :func:`allocator.backends.banded_ipm.solve_staged`)."""
     ipm_penalty_raises: int = 2
     """Re-solves, each with a 100x penalty, when an exact-penalty slack does not vanish."""
     kernels: str = "auto"
@@ -127,7 +131,7 @@ class Settings:
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"Settings.{name} must be an integer >= 1, got {v!r}")
         for name in ("ipm_correctors", "ipm_stage1_refine", "ipm_penalty_raises",
-                     "ipm_certify_extra"):
+                     "ipm_certify_extra", "ipm_fixed_global_iter"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"Settings.{name} must be an integer >= 0, got {v!r}")

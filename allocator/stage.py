@@ -193,7 +193,9 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
                        certificate_alone=stage == 1,
                        # stage 2's M S dwarfs mean V, whose certificate the dual residual of
                        # the last iterations spoils: certify the projected multipliers too
-                       certificate_projected=stage == 2, **kw)
+                       certificate_projected=stage == 2,
+                       # and go on with S fixed, where the gap is measured in mean V itself
+                       fix_global=stage == 2, **kw)
     common = dict(status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
                   build_time=build_time, tight_primal=tight_primal, penalty=penalty)
     if sol.status == Status.INFEASIBLE:

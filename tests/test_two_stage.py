@@ -481,3 +481,25 @@ def test_constrained_form_near_its_feasibility_edge_is_certified_or_says_what_it
                               "highs", Settings())
             assert a.certificate.bound <= ref.global_value * (1 + 1e-9)
             assert a.H >= ref.lower_bound() * (1 - 1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("penalty", [1000.0, 20000.0])
+def test_stage2_is_certified_to_the_gap_tolerance_whatever_its_penalty(paper_problem, penalty):
+    """2 x 2, paper trajectory resampled to 1,500 samples: with M = 20,000 the weighted
+    stage 2's IPM ends 2.8e-7 short in mean V (its tolerances are relative to M S); fixing S
+    at its value and going on certifies it within gap_tol, and with either M the forces keep
+    the stage-1 cap."""
+    from allocator.stage import TrajectoryObjective, solve_stage
+
+    prob = paper_problem("2x2", 1500)
+    obj = TrajectoryObjective("penalty", w=500.0)
+    st = Settings()
+    one = solve_stage(prob, obj, 1, "ipm", st)
+    cap = float(obj.values(one.forces).max()) * (1 + st.stage2_tolerance)
+    res = solve_stage(prob, obj, 2, "ipm", st, cap=cap, penalty=penalty)
+    V_t = obj.values(res.forces)
+    assert V_t.max() <= cap * (1 + st.gap_tol)
+    bound = res.lower_bound(float(V_t.max()))
+    assert bound <= V_t.sum()
+    assert (V_t.sum() - bound) / V_t.sum() <= st.gap_tol

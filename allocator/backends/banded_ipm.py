@@ -92,6 +92,7 @@ class StagedSolution:
     gap: float = np.nan
     certified: bool = False
     lam: np.ndarray | None = None
+    slack: np.ndarray | None = None
 
     @property
     def relative_gap(self) -> float:
@@ -651,6 +652,7 @@ def solve_staged(
     certificate_tol: float | None = None,
     certificate_alone: bool = True,
     certificate_projected: bool = False,
+    fix_global: bool = False,
 ) -> StagedSolution:
     r"""Solve a :class:`StagedLP` with a Mehrotra predictor-corrector interior-point method.
 
@@ -709,9 +711,19 @@ def solve_staged(
     certificate_projected : bool
         Where the IPM's own gap is below ``tol`` and the certificate still misses
         ``certificate_tol``, also certify the multipliers projected onto
-        :math:`A^\top\lambda + c = 0` (weights :math:`\lambda`, one factorisation) and keep the better of the two. It removes the dual
-        residual that the last iterations leave where the objective mixes two scales (stage 2's
-        ``M S + mean V``).
+        :math:`A^\top\lambda + c = 0` (weights :math:`\lambda`, one factorisation) and keep
+        the better of the two. It removes the dual residual that the last iterations leave
+        where the objective mixes two scales (stage 2's ``M S + mean V``).
+    fix_global : bool
+        If the certificate still misses ``certificate_tol`` at the end, fix the global scalar
+        at its value and go on from the final iterate with the LP that remains (rows
+        :math:`G y_t + F y_{t-1} + w = e - g s`, objective :math:`c^\top y`), for at most
+        ``settings.ipm_fixed_global_iter`` iterations, stopping once the certificate holds;
+        the better-certified of the two iterates is returned. The final iterate is feasible
+        and well centred for that LP, so no new start is needed. Stage 2's weighted form
+        :math:`M S + \mathrm{mean}\,V` uses it: its IPM's tolerances are relative to
+        :math:`M S`, so the gap left in mean V is ``M`` times what they say, while the LP
+        with ``S`` fixed measures its gap in mean V itself.
 
     If ``slp.meta["exact_penalty"]`` is set, the global scalar is an exact-penalty slack
     that should vanish at the optimum (stage 2 with a soft cap, see
@@ -753,14 +765,55 @@ def solve_staged(
             break
         log.info("banded IPM: exact-penalty slack %.3g > 0; raising the penalty", sol.s)
         slp = dataclasses.replace(slp, c_glob=100.0 * slp.c_glob)
+    if fix_global and certificate is not None and slp.has_global and \
+            sol.status == Status.OPTIMAL and sol.slack is not None:
+        sol, more = _fixed_global(slp, settings, sol, its, options)
+        its += more
     return dataclasses.replace(sol, iterations=its, solve_time=time.perf_counter() - t0)
+
+
+def _fixed_global(slp: StagedLP, settings: Settings, sol: StagedSolution, its: int,
+                  options: dict) -> tuple[StagedSolution, int]:
+    """``sol`` continued with the global scalar fixed at ``sol.s`` (``fix_global`` of
+    :func:`solve_staged`): the better-certified solution, and the iterations it added."""
+    certificate = options["certificate"]
+    tol_c = options["tol"] if options["certificate_tol"] is None else options["certificate_tol"]
+    s_fix = float(sol.s)
+    before = certificate(sol.y, s_fix, sol.lam)
+    if before <= tol_c:
+        return sol, 0
+    fixed = dataclasses.replace(slp, g=np.zeros_like(slp.g), e=slp.e - slp.g * s_fix,
+                                c_glob=None)
+    callback = options["callback"]
+    opts = {**options, "max_iter": settings.ipm_fixed_global_iter, "certify": False,
+            "certificate": lambda y, _s, lam: certificate(y, s_fix, lam),
+            "certificate_alone": True,
+            "callback": None if callback is None else
+            (lambda it, *a: callback(its + it, *a))}
+    try:
+        cont = _solve_once(fixed, settings, start=(sol.y, 0.0, sol.slack, sol.lam), **opts)
+    except NumericalError as err:  # pragma: no cover - _solve_once reports these as a status
+        log.info("banded IPM: continuation with the global scalar fixed failed: %s", err)
+        return sol, 0
+    if cont.status not in (Status.OPTIMAL, Status.MAX_ITER) or cont.lam is None:
+        return sol, cont.iterations
+    after = certificate(cont.y, s_fix, cont.lam)
+    log.info("banded IPM: global scalar fixed at %.10g: certified gap %.2e -> %.2e in %d "
+             "iterations", s_fix * slp.objective_scale, before, after, cont.iterations)
+    if not after < before:
+        return sol, cont.iterations
+    c = np.asarray(slp.c, dtype=float)
+    pobj = (float(np.sum(c * cont.y)) + float(slp.c_glob) * s_fix) * slp.objective_scale
+    dual = -float(np.sum(np.asarray(slp.e) * cont.lam)) * slp.objective_scale
+    return dataclasses.replace(cont, s=s_fix, objective=pobj, dual_objective=dual,
+                               status=Status.OPTIMAL, certified=False), cont.iterations
 
 
 def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: float | None,
                 max_iter: int, delta: float, refine: int | None, refine_gap: float | None,
                 certify: bool, callback, stop=None, certificate=None,
                 certificate_tol=None, certificate_alone=True,
-                certificate_projected=False) -> StagedSolution:
+                certificate_projected=False, start=None) -> StagedSolution:
     """One interior-point solve (see :func:`solve_staged`)."""
     certificate_tol = tol if certificate_tol is None else certificate_tol
     n_correctors = settings.ipm_correctors
@@ -788,7 +841,7 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
     stall = 0
     pres_hist: list[float] = []
     try:
-        y, s, w, lam = _initial_point(op, e, c, cg)
+        y, s, w, lam = _initial_point(op, e, c, cg) if start is None else start
         for it in range(max_iter + 1):
             rp, pmax, el, wl = residual_stats(op.apply(y, s), w, e, lam)
             ry, rs = op.apply_t(lam)
@@ -932,6 +985,7 @@ def _finish(slp, t0, status, it, best, dual, certified, c=None, cg=0.0, lam=None
         gap=best["gap"],
         certified=certified,
         lam=lam,
+        slack=best["w"],
     )
 
 
