@@ -243,7 +243,7 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         ``penalty`` with horizon ``trajectory`` and the banded IPM: a target relative gap
         (``gap_tol <= gap < 1``) for long trajectories. Returns exactly feasible forces with a
         certified gap at most ``gap`` (stage 1 only, no tie-break), from coarse problems on
-        every ``k``-th sample, their stride halved until the gap holds
+        every ``k``-th sample, their stride reduced until the gap holds
         (:mod:`allocator.coarse`; ``docs/methods.md`` gives what it costs).
     **family
         ``aggregate``, ``force_norm``, ``mutation_norm`` for ``method="family"``.

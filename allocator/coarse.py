@@ -21,12 +21,16 @@ because a peak force changes by at most the mutation per sample, and
 bound on the peak force of sample ``r`` alone). So the coarse problem with rows
 :math:`V_{c,j} - c_j \le S` has an optimum at most :math:`V^*`, and weak duality on the
 coarse multipliers bounds it: :math:`V^* \ge (\kappa - \Phi - \sum_j \gamma_j c_j) /
-\sum_j \gamma_j` (:mod:`allocator.bound`). ``H^min`` is computed (per-sample min-max) only
-where the coarse multipliers weigh; elsewhere ``H^min = 0``, which is valid.
+\sum_j \gamma_j` (:mod:`allocator.bound`). ``H^min`` is computed only where the coarse
+multipliers weigh (elsewhere ``H^min = 0``, which is valid), by weak duality: the exact
+min-max LPs of the coarse samples give dynamics multipliers, and those of the two coarse
+samples around an interval bound the peak force of every fine sample in it
+(:func:`peak_lower_bounds`), vectorised.
 
-:func:`solve_to_gap` halves the stride until the certified gap meets the target; stride 1 is
-the exact stage 1, stopped at that gap. The cost of one stride is the coarse solve on
-``T / k`` samples plus :math:`O(T)` (``docs/methods.md``).
+:func:`solve_to_gap` reduces the stride until the certified gap meets the target, each time in
+proportion to the gap still missing; stride 1 is the exact stage 1, stopped at that gap. The
+cost of one stride is the coarse solve on ``T / k`` samples plus :math:`O(T)`
+(``docs/methods.md``).
 """
 
 from __future__ import annotations

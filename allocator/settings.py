@@ -59,7 +59,7 @@ class Settings:
 
     coarse_samples: int = 4000
     """Target-gap trajectories (``allocate(..., gap=...)``): samples of the first coarse
-    relaxation (its stride is ``ceil(T / coarse_samples)``, halved until the gap holds)."""
+    relaxation (its stride is ``ceil(T / coarse_samples)``, reduced until the gap holds)."""
 
     # -- banded interior-point method
     ipm_tol: float = 1e-9

@@ -718,8 +718,9 @@ def solve_staged(
         If the certificate still misses ``certificate_tol`` at the end, fix the global scalar
         at its value and go on from the final iterate with the LP that remains (rows
         :math:`G y_t + F y_{t-1} + w = e - g s`, objective :math:`c^\top y`), for at most
-        ``settings.ipm_fixed_global_iter`` iterations, stopping once the certificate holds;
-        the better-certified of the two iterates is returned. The final iterate is feasible
+        ``settings.ipm_fixed_global_iter`` iterations, stopping once the certificate holds or
+        has not improved for 8 iterations; the better-certified of the two iterates is
+        returned. The final iterate is feasible
         and well centred for that LP, so no new start is needed. Stage 2's weighted form
         :math:`M S + \mathrm{mean}\,V` uses it: its IPM's tolerances are relative to
         :math:`M S`, so the gap left in mean V is ``M`` times what they say, while the LP
@@ -772,6 +773,9 @@ def solve_staged(
     return dataclasses.replace(sol, iterations=its, solve_time=time.perf_counter() - t0)
 
 
+_FIXED_PATIENCE = 8  # iterations without a better certificate that end the continuation
+
+
 def _fixed_global(slp: StagedLP, settings: Settings, sol: StagedSolution, its: int,
                   options: dict) -> tuple[StagedSolution, int]:
     """``sol`` continued with the global scalar fixed at ``sol.s`` (``fix_global`` of
@@ -787,7 +791,7 @@ def _fixed_global(slp: StagedLP, settings: Settings, sol: StagedSolution, its: i
     callback = options["callback"]
     opts = {**options, "max_iter": settings.ipm_fixed_global_iter, "certify": False,
             "certificate": lambda y, _s, lam: certificate(y, s_fix, lam),
-            "certificate_alone": True,
+            "certificate_alone": True, "certificate_patience": _FIXED_PATIENCE,
             "callback": None if callback is None else
             (lambda it, *a: callback(its + it, *a))}
     try:
@@ -813,7 +817,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                 max_iter: int, delta: float, refine: int | None, refine_gap: float | None,
                 certify: bool, callback, stop=None, certificate=None,
                 certificate_tol=None, certificate_alone=True,
-                certificate_projected=False, start=None) -> StagedSolution:
+                certificate_projected=False, start=None,
+                certificate_patience=None) -> StagedSolution:
     """One interior-point solve (see :func:`solve_staged`)."""
     certificate_tol = tol if certificate_tol is None else certificate_tol
     n_correctors = settings.ipm_correctors
@@ -888,6 +893,9 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                     certified_best = dict(merit=merit, y=y, s=s, w=w, lam=lam_c, gap=gap,
                                           pres=pres, dres=dres, it=it, cgap=cgap)
                 converged = gap <= tol and pres <= ptol and dres <= dual_tol
+                if certificate_patience is not None and \
+                        it - certified_best["it"] >= certificate_patience:
+                    break  # the certificate stopped improving: keep its best iterate
                 if cgap <= certificate_tol and (certificate_alone or converged):
                     status = Status.OPTIMAL
                     best = certified_best

@@ -73,6 +73,7 @@ def growth_case(layout: str, T: int, horizon: str, w: float,
     return {"layout": layout, "T": T, "horizon": horizon, "n": prob.J.shape[2],
             "build_s": t_build, "solve_s": t_solve, "peak_rss_delta_mb": maxrss_mb() - base,
             "H": a.H, "U": a.U, "V": a.V, "gap": a.gap, "solver": a.solver,
+            "gap2": None if report is None else report.stage2.gap,
             "iterations": its,
             "parallel_stages": None if report is None else report.parallel_stages,
             "warmup_s": t_warm}

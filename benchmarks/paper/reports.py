@@ -148,13 +148,15 @@ def growth_markdown(summary: dict) -> str:
             "shifted relaxation (stage 1 only; docs/methods.md); its iterations column gives "
             "the stride kept and that solve's IPM iterations. Horizon coarse: one coarse "
             f"problem on about {COARSE_SAMPLES} samples (`allocator.coarse.solve_coarse`), "
-            "with the gap it certifies.",
+            "with the gap it certifies. Gap: stage 1's certified gap on V (the result's); "
+            "stage-2 gap: the certified gap of sum_t V_t among the forces whose V is at most "
+            "the returned forces' (trajectory rows).",
             f"Memory: {g['memory']}.",
             _budget_text(g), *_partial_text(g), "",
             "| layout | n | T | horizon | status | build [s] | solve [s] | solve / sample [ms] |"
             " IPM iterations (stage 1+2) | stages in parallel | peak RSS delta [MB] |"
-            " H [N] | U [N] | gap |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            " H [N] | U [N] | gap | stage-2 gap |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in g["cases"]:
         meas = c["status"].startswith("measured")
         s = _f(c.get("solve_s"), ".2f")
@@ -169,7 +171,7 @@ def growth_markdown(summary: dict) -> str:
                    f"{_f(c.get('build_s'), '.2f')} | {s} | {per} | "
                    f"{c.get('iterations') or 'n/a'} | {par} | {m} | "
                    f"{_f(c.get('H'), '.2f')} | {_f(c.get('U'), '.4f')} | "
-                   f"{_f(c.get('gap'), '.1e')} |")
+                   f"{_f(c.get('gap'), '.1e')} | {_f(c.get('gap2'), '.1e')} |")
     return "\n".join(out + [""]) + "\n"
 
 
