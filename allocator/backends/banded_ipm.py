@@ -74,6 +74,9 @@ class StagedSolution:
         (:math:`A^\top\\lambda + c \approx 0`) and clipped at zero; for a leg-structured LP
         :func:`allocator.formulations.staged.trajectory_dual_bound` turns them into a valid
         lower bound whatever their residual (weak duality by summation by parts).
+    slack : (T, r) or None
+        Row slacks ``w = e - A z`` of the best iterate (what a continuation from it starts
+        with, see ``fix_global``).
     certified : bool
         Whether ``dual_objective`` comes from a multiplier projected to exact dual feasibility
         (to rounding; a valid lower bound). If the projection fails it is the raw LP dual
@@ -720,8 +723,8 @@ def solve_staged(
         :math:`G y_t + F y_{t-1} + w = e - g s`, objective :math:`c^\top y`), for at most
         ``settings.ipm_fixed_global_iter`` iterations, stopping once the certificate holds or
         has not improved for 8 iterations; the better-certified of the two iterates is
-        returned. The final iterate is feasible
-        and well centred for that LP, so no new start is needed. Stage 2's weighted form
+        returned. The final iterate is feasible and well centred for that LP, so no new
+        start is needed. Stage 2's weighted form
         :math:`M S + \mathrm{mean}\,V` uses it: its IPM's tolerances are relative to
         :math:`M S`, so the gap left in mean V is ``M`` times what they say, while the LP
         with ``S`` fixed measures its gap in mean V itself.
@@ -794,8 +797,12 @@ def _fixed_global(slp: StagedLP, settings: Settings, sol: StagedSolution, its: i
             "certificate_alone": True, "certificate_patience": _FIXED_PATIENCE,
             "callback": None if callback is None else
             (lambda it, *a: callback(its + it, *a))}
+    # multipliers the projection set to zero restart centred, at mu / w
+    w0 = sol.slack
+    mu = float(np.sum(w0 * sol.lam)) / w0.size
+    lam0 = np.where(sol.lam > 0, sol.lam, mu / w0)
     try:
-        cont = _solve_once(fixed, settings, start=(sol.y, 0.0, sol.slack, sol.lam), **opts)
+        cont = _solve_once(fixed, settings, start=(sol.y, 0.0, w0, lam0), **opts)
     except NumericalError as err:  # pragma: no cover - _solve_once reports these as a status
         log.info("banded IPM: continuation with the global scalar fixed failed: %s", err)
         return sol, 0
@@ -886,8 +893,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                     lam_p = _projected(op, lam, c, cg)
                     pgap = np.inf if lam_p is None else certificate(y, s, lam_p)
                     log.debug("    certified gap %.2e, projected %.2e", cgap, pgap)
-                    if pgap < cgap:
-                        cgap, lam_c = pgap, lam_p
+                    if pgap < cgap:  # the bound clips negative entries: store them clipped
+                        cgap, lam_c = pgap, np.maximum(lam_p, 0.0)
                 log.debug("    certified gap %.2e", cgap)
                 if certified_best is None or cgap < certified_best["cgap"]:
                     certified_best = dict(merit=merit, y=y, s=s, w=w, lam=lam_c, gap=gap,
@@ -895,7 +902,8 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
                 converged = gap <= tol and pres <= ptol and dres <= dual_tol
                 if certificate_patience is not None and \
                         it - certified_best["it"] >= certificate_patience:
-                    break  # the certificate stopped improving: keep its best iterate
+                    best = certified_best  # the certificate stopped improving: keep its best
+                    break
                 if cgap <= certificate_tol and (certificate_alone or converged):
                     status = Status.OPTIMAL
                     best = certified_best
