@@ -44,7 +44,7 @@ import numpy as np
 from .bound import bound_terms
 from .errors import InfeasibleError, NotOptimalError
 from .metrics import peak_force, penalty_values
-from .problem import AllocationProblem
+from .problem import AllocationProblem, least_norm_solution
 from .result import Allocation, Certificate, Status
 from .settings import Settings
 from .stage import TrajectoryObjective, solve_stage
@@ -89,10 +89,8 @@ def interpolate_forces(problem: AllocationProblem, samples: np.ndarray,
     F = np.empty((T, n))
     for k in range(n):
         F[:, k] = np.interp(t, samples, coarse[:, k])
-    # J_t^+ = C2-like: the least-norm force of the residual, from the null-space split
-    res = np.einsum("tin,tn->ti", problem.J, F) - problem.b
-    JJt = np.einsum("tin,tjn->tij", problem.J, problem.J)
-    F -= np.einsum("tin,ti->tn", problem.J, np.linalg.solve(JJt, res[..., None])[..., 0])
+    # the least-norm force of the residual, J_t^+ r_t
+    F -= least_norm_solution(problem.J, np.einsum("tin,tn->ti", problem.J, F) - problem.b)
     return F
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InfeasibleError, InvalidProblemError
 
-__all__ = ["AllocationProblem", "null_space_split"]
+__all__ = ["AllocationProblem", "least_norm_solution", "null_space_split"]
 
 
 def _real(name: str, value) -> np.ndarray:
@@ -78,6 +78,23 @@ def _check_rank(J: np.ndarray, rank_tol: float = 1e-10) -> None:
         t = int(bad[0])
         raise InvalidProblemError("J", f"rank below 6 at sample {t + 1} (sigma_min/sigma_max "
                                   f"= {rel[t]:.3g}): the legs cannot supply every wrench")
+
+
+def least_norm_solution(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    r"""The least-norm :math:`x_t` with :math:`J_t x_t = r_t` for every sample,
+    :math:`J_t^\top (J_t J_t^\top)^{-1} r_t`, by batched 6 x 6 solves (no SVD).
+
+    Parameters
+    ----------
+    J : (T, 6, n)
+    r : (T, 6)
+
+    Returns
+    -------
+    (T, n)
+    """
+    JJt = np.einsum("tin,tjn->tij", J, J)
+    return np.einsum("tin,ti->tn", J, np.linalg.solve(JJt, r[..., None])[..., 0])
 
 
 def null_space_split(J: np.ndarray, b: np.ndarray, rank_tol: float = 1e-10):
@@ -230,9 +247,7 @@ class AllocationProblem:
         asking for the scale does not pay for the null-space split (an SVD per sample), which a
         coarse solve of a long trajectory never needs on the fine grid.
         """
-        JJt = np.einsum("tin,tjn->tij", self.J, self.J)
-        y = np.linalg.solve(JJt, self.b[..., None])[..., 0]
-        return float(max(np.abs(np.einsum("tin,ti->tn", self.J, y)).max(), 1.0))
+        return float(max(np.abs(least_norm_solution(self.J, self.b)).max(), 1.0))
 
     def sample(self, t: int) -> AllocationProblem:
         """The one-sample problem at index ``t`` (bounds kept, mutation bound dropped)."""

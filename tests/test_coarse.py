@@ -178,3 +178,15 @@ def test_each_next_stride_is_smaller_and_scaled_to_the_gap_still_missing():
     for k in range(2, 60):
         for reached in (1.0001e-4, 2e-4, 1e-3, 1e-1):
             assert 1 <= _next_stride(k, reached, 1e-4) < k
+
+
+def test_least_norm_solution_is_the_moore_penrose_split_and_sets_the_force_scale(fine):
+    """The batched normal-equation solve that the coarse path uses (no SVD) equals the
+    null-space split's least-norm forces, and force_scale is their peak."""
+    from allocator.problem import least_norm_solution
+
+    prob, _ = fine
+    F = least_norm_solution(prob.J, prob.b)
+    scale = np.abs(prob.least_norm).max()
+    assert np.abs(F - prob.least_norm).max() <= 1e-12 * scale
+    assert prob.force_scale == pytest.approx(max(scale, 1.0), rel=1e-12)

@@ -537,15 +537,8 @@ def _certified_dual(
     """
     lam = np.where(lam > w, lam, 0.0)
     for _ in range(2):
-        ry, rs = op.apply_t(lam)
-        ry, rs = ry + c, rs + cg
-        try:
-            fac = op.factor(lam, reg=1e-14)
-            vy, vs = _normal_solve(op, lam, fac, ry, rs, refine=2)
-        except NumericalError:
-            return -np.inf
-        lam = lam - lam * op.apply(vy, vs)
-        if lam.min() < 0:
+        lam = _projected(op, lam, c, cg)
+        if lam is None or lam.min() < 0:
             return -np.inf
     # the projection is only a bound if it did reach dual feasibility (to rounding)
     ry, rs = op.apply_t(lam)
