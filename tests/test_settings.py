@@ -36,6 +36,8 @@ def test_settings_are_frozen_and_documented():
     ({"kernels": "fortran"}, "kernels"),
     ({"ipm_retry_deltas": ()}, "ipm_retry_deltas"),
     ({"ipm_correctors": -1}, "ipm_correctors"),
+    ({"ipm_fixed_global_iter": -1}, "ipm_fixed_global_iter must be an integer >= 0"),
+    ({"ipm_fixed_global_iter": 2.5}, "ipm_fixed_global_iter"),
 ])
 def test_invalid_settings_name_the_field(kw, match):
     with pytest.raises(ValueError, match=match):
