@@ -72,6 +72,12 @@ class Settings:
     """Samples per extra iteration of the IPM's limit (see :meth:`max_iter`)."""
     ipm_delta: float = 1e-10
     """Dual regularisation of the Newton systems, ``D = lam / (w + delta lam)`` (scaled)."""
+    ipm_stage2_delta: float = 1e-8
+    """Dual regularisation of stage 2 of the penalty form from ``stage2_primal_samples``
+    samples on, when no other is asked for. Its dual residual is measured relative to ``M``
+    while the mean-V columns cost ``1 / T``; with ``ipm_delta`` the rounding of the normal
+    equations (``D`` up to ``1 / delta``) lets that residual grow to 4e-4 at T = 30,000 and
+    stall the IPM (``docs/banded_ipm.md``)."""
     ipm_retry_deltas: tuple[float | None, ...] = (None, 1e-8, 1e-12)
     """Dual regularisations tried in turn until stage 1 is certified (``None``: ``ipm_delta``)."""
     ipm_correctors: int = 2
@@ -120,7 +126,8 @@ class Settings:
 
     def __post_init__(self):
         positive = ("gap_tol", "stage2_tolerance", "stage2_penalty", "ipm_tol", "ipm_dual_tol",
-                    "ipm_delta", "lp_tol", "parallel_memory_fraction", "ipm_certify_below")
+                    "ipm_delta", "ipm_stage2_delta", "lp_tol", "parallel_memory_fraction",
+                    "ipm_certify_below")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0):

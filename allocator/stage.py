@@ -135,7 +135,9 @@ def solve_stage(problem: AllocationProblem, objective: TrajectoryObjective, stag
 
     Stage 2 is the exact-penalty form ``min M S + mean_t V_t`` (``M = penalty``, default
     ``settings.stage2_weight(T)``); with ``cap=None`` it is the weighted form, which does not
-    need the stage-1 value. ``delta`` (IPM): the dual regularisation (``None``: default).
+    need the stage-1 value. ``delta`` (IPM): the dual regularisation (``None``:
+    ``settings.ipm_delta``; for stage 2 of the penalty form from
+    ``settings.stage2_primal_samples`` samples on, ``settings.ipm_stage2_delta``).
     ``tight_primal`` (IPM, penalty stage 2): run to a primal tolerance ``ipm_tol / w``;
     ``None`` means from ``settings.stage2_primal_samples`` samples on. ``callback`` (IPM) is
     told of every iteration; ``stop`` (IPM), once set, ends the solve with
@@ -180,6 +182,10 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
         # a residual r of a mutation row lets the forces' V exceed the LP's by w r, and
         # stage 2 must hold V within stage2_tolerance of the stage-1 value
         kw["primal_tol"] = tol / max(1.0, objective.w)
+        if delta is None and problem.n_samples >= settings.stage2_primal_samples:
+            # the dual residual of the mean-V columns (costs 1 / T) is held to a tolerance
+            # relative to M: a stronger regularisation keeps the normal equations accurate
+            delta = settings.ipm_stage2_delta
     # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
     # multipliers suffices, without the IPM's projection to exact dual feasibility
     check = _certificate(problem, objective, slp, stage, settings) \

@@ -503,3 +503,25 @@ def test_stage2_is_certified_to_the_gap_tolerance_whatever_its_penalty(paper_pro
     bound = res.lower_bound(float(V_t.max()))
     assert bound <= V_t.sum()
     assert (V_t.sum() - bound) / V_t.sum() <= st.gap_tol
+
+
+def test_long_stage2_runs_with_its_own_dual_regularisation(monkeypatch):
+    """From stage2_primal_samples samples on, stage 2 of the penalty form is solved with
+    ipm_stage2_delta (its dual residual is held relative to M); stage 1, and stage 2 below
+    that length, keep ipm_delta; an explicit delta wins."""
+    seen = []
+    real = stage_module.solve_staged
+
+    def spy(slp, settings, **kw):
+        seen.append((slp.meta["stage"], kw.get("delta")))
+        return real(slp, settings, **kw)
+
+    monkeypatch.setattr(stage_module, "solve_staged", spy)
+    prob = synthetic_problem(40, 12, seed=3)
+    obj = stage_module.TrajectoryObjective("penalty", w=5.0)
+    long = Settings(stage2_primal_samples=40, ipm_stage2_delta=3e-9)
+    for stage in (1, 2):
+        stage_module.solve_stage(prob, obj, stage, "ipm", long)
+    stage_module.solve_stage(prob, obj, 2, "ipm", Settings(stage2_primal_samples=41))
+    stage_module.solve_stage(prob, obj, 2, "ipm", long, delta=1e-12)
+    assert seen == [(1, None), (2, 3e-9), (2, None), (2, 1e-12)]
