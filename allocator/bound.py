@@ -27,7 +27,8 @@ import numpy as np
 
 from .problem import AllocationProblem
 
-__all__ = ["Multipliers", "BoundTerms", "trajectory_bound", "bound_terms"]
+__all__ = ["Multipliers", "BoundTerms", "trajectory_bound", "bound_terms",
+           "charge_at_bounds"]
 
 
 @dataclass(frozen=True)
@@ -171,17 +172,35 @@ def _signed_terms(problem, kind, mult, w, max_mutation, price, signs) -> tuple[B
     def charge(sign: float) -> BoundTerms:
         """The terms of the multipliers times ``sign`` (everything above is linear in them)."""
         rho_s = sign * rho
-        at = np.where(rho_s > 0, up, np.where(rho_s < 0, lo, 0.0))
-        charged = np.isfinite(at)
-        if cost is not None:
-            with np.errstate(invalid="ignore"):
-                charged &= rho_s * at <= np.abs(rho_s) * cost
-        phi = float(np.sum(np.where(charged, rho_s * np.where(charged, at, 0.0), 0.0)))
+        charged, at_bound = charge_at_bounds(rho_s, up, lo, cost)
+        phi = float(np.sum(at_bound))
         a1 = np.abs(sign * a + np.where(charged, 0.0, rho_s)).sum(axis=1) + extra_H
         gamma = np.maximum(a1, b1 / w) if kind == "penalty" and w > 0 else a1
         return BoundTerms(sign * kappa - phi - phi_mut, gamma)
 
     return tuple(charge(sg) for sg in signs)
+
+
+def charge_at_bounds(x: np.ndarray, upper: np.ndarray, lower: np.ndarray,
+                     price: float | np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    r"""Which force weights ``x`` (..., n) are charged at the force bound in their direction,
+    and at what: :math:`x_k\,up_k` where :math:`x_k > 0` and :math:`x_k\,lo_k` where
+    :math:`x_k < 0`, if that bound is finite and, given a ``price`` [N] (broadcast against
+    ``x``), no dearer than :math:`|x_k|` ``price``. The caller charges the others at the peak
+    force. Either charge is valid, so the choice only affects tightness.
+
+    Returns
+    -------
+    charged : bool, shape of ``x``
+    charge : shape of ``x`` [N]
+        :math:`x_k` times the bound where charged, else 0.
+    """
+    at = np.where(x > 0, upper, np.where(x < 0, lower, 0.0))
+    charged = np.isfinite(at)
+    if price is not None:
+        with np.errstate(invalid="ignore"):
+            charged &= x * at <= np.abs(x) * price
+    return charged, np.where(charged, x * np.where(charged, at, 0.0), 0.0)
 
 
 def trajectory_bound(problem: AllocationProblem, kind: str, mult: Multipliers, *,

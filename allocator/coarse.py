@@ -41,7 +41,7 @@ import time
 
 import numpy as np
 
-from .bound import bound_terms
+from .bound import bound_terms, charge_at_bounds
 from .errors import InfeasibleError, NotOptimalError
 from .metrics import peak_force, penalty_values
 from .problem import AllocationProblem, least_norm_solution
@@ -152,9 +152,8 @@ def _fine_bound(problem, coarse, idx, res, w, stride, V_ub, H_ub, settings) -> f
         rows = np.flatnonzero(weigh)
         j = owner[rows]
         price = H_ub[rows]  # the fine forces' peaks: where a force bound is worth charging
-        H_min[rows] = np.maximum(peak_lower_bounds(problem, rows, Y[j], price),
-                                 peak_lower_bounds(problem, rows, Y[np.maximum(j - 1, 0)],
-                                                   price))
+        H_min[rows] = peak_lower_bounds(problem, rows, np.stack([Y[j], Y[np.maximum(j - 1, 0)]]),
+                                        price)
     U_bar = np.maximum(V_ub - H_min, 0.0) / w
     if problem.max_mutation is not None:
         U_bar = np.minimum(U_bar, problem.max_mutation.max(axis=1))
@@ -172,39 +171,34 @@ def _fine_bound(problem, coarse, idx, res, w, stride, V_ub, H_ub, settings) -> f
 def peak_lower_bounds(problem: AllocationProblem, rows: np.ndarray, y: np.ndarray,
                       price: float | np.ndarray) -> np.ndarray:
     r"""Valid lower bounds [N] on the least peak force of each sample ``rows`` alone, from any
-    dynamics multipliers ``y`` (len(rows), 6) (weak duality; 0 where they say nothing).
+    dynamics multipliers ``y``: (len(rows), 6), or (k, len(rows), 6) for ``k`` sets whose
+    best bound is kept (weak duality; 0 where they say nothing).
 
     For forces with :math:`J_t \tau_t = b_t`, :math:`y \cdot b_t = g \cdot \tau_t` with
     :math:`g = J_t^\top y`; each :math:`g_k \tau_k` is at most :math:`|g_k| H_t`, or
     :math:`g_k` times the force bound in its direction where that is finite and cheaper at
-    ``price`` [N] (a peak force near the sample's; scalar or per row; either charge is valid,
-    and at the sample's own peak force and optimal multipliers the bound is tight). So
-    :math:`H_t \ge (y \cdot b_t - \Phi_t) / \|g_{rest}\|_1`.
-    Both signs of ``y`` are tried. Costs :math:`O(|rows|\, n)`.
+    ``price`` [N] (a peak force near the sample's; scalar or per row;
+    :func:`allocator.bound.charge_at_bounds`; at the sample's own peak force and optimal
+    multipliers the bound is tight). So :math:`H_t \ge (y \cdot b_t - \Phi_t) / \|g_{rest}\|_1`.
+    Both signs of ``y`` are tried. Costs :math:`O(k\,|rows|\, n)`.
     """
     J, b = problem.J[rows], problem.b[rows]
-    g0 = np.einsum("tin,ti->tn", J, y)
-    k0 = np.einsum("ti,ti->t", y, b)
-    up = None if problem.upper is None else problem.upper[rows]
-    lo = None if problem.lower is None else problem.lower[rows]
-    best = np.zeros(rows.size)
+    shape = (rows.size, problem.n_forces)
+    up = np.full(shape, np.inf) if problem.upper is None else problem.upper[rows]
+    lo = np.full(shape, -np.inf) if problem.lower is None else problem.lower[rows]
     price = np.broadcast_to(np.asarray(price, dtype=float), (rows.size,))[:, None]
-    for sign in (1.0, -1.0):
-        g, kappa = sign * g0, sign * k0
-        phi = np.zeros(rows.size)
-        rest = np.abs(g)
-        if up is not None or lo is not None:
-            hi_ = np.full_like(g, np.inf) if up is None else up
-            lo_ = np.full_like(g, -np.inf) if lo is None else lo
-            at = np.where(g > 0, hi_, np.where(g < 0, lo_, 0.0))
-            with np.errstate(invalid="ignore"):
-                charged = np.isfinite(at) & (g * at <= np.abs(g) * price)
-            phi = np.sum(np.where(charged, g * np.where(charged, at, 0.0), 0.0), axis=1)
-            rest = np.where(charged, 0.0, rest)
-        den = rest.sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            val = np.where(den > 0, (kappa - phi) / den, 0.0)
-        best = np.maximum(best, val)
+    y = np.asarray(y, dtype=float)
+    best = np.zeros(rows.size)
+    for ys in (y[None] if y.ndim == 2 else y):
+        g0 = np.einsum("tin,ti->tn", J, ys)
+        k0 = np.einsum("ti,ti->t", ys, b)
+        for sign in (1.0, -1.0):
+            g = sign * g0
+            charged, at_bound = charge_at_bounds(g, up, lo, price)
+            den = np.where(charged, 0.0, np.abs(g)).sum(axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                val = np.where(den > 0, (sign * k0 - at_bound.sum(axis=1)) / den, 0.0)
+            best = np.maximum(best, val)
     return best
 
 
