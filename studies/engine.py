@@ -307,8 +307,10 @@ def run_cases(tasks: Sequence[Task], solve: Callable, shared=None, *,
         ``solve(payload, shared) -> dict`` (JSON data), a module-level function that the
         workers can import.
     shared : object, optional
-        Data every case needs (for example the trajectory's ``J`` and ``b``); sent to every
-        worker once (:meth:`distributed.Client.scatter` with ``broadcast=True``).
+        Data every case needs (for example the trajectory's ``J`` and ``b``); scattered once
+        (:meth:`distributed.Client.scatter`) and copied by Dask to each worker that needs it.
+        Not with ``broadcast=True``: its replication through the scheduler can leave the
+        client waiting for ever (dask/distributed#4907).
     cache_dir : path, optional
         Folder of the on-disk cache (created when needed; ``None``: no cache).
     scheduler : str, optional
@@ -387,7 +389,7 @@ def _compute(client, todo, solve, shared, cache, outcomes, state, tell) -> None:
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:8]
-    shared_ref = client.scatter(shared, broadcast=True) if shared is not None else None
+    shared_ref = client.scatter(shared) if shared is not None else None
     by_key = {}
     futures = []
     for t in todo:
