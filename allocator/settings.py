@@ -93,6 +93,12 @@ class Settings:
     once the gap is under 1e-3."""
     ipm_stage1_refine: int = 3
     """Refinement steps of every stage-1 direction (stage 1 carries the certificate)."""
+    ipm_stage2_refine: int | None = None
+    """Refinement steps of every stage-2 direction (and of its continuation with ``S`` fixed);
+    ``None``: the IPM's default (see ``ipm_refine_all_rows``). Stage 2's certificate is the
+    complementarity of its last iterate, and more accurate directions let ``mu`` fall further
+    before rounding stops it: 8 steps take the stage-2 gap of 2 x 2 at T = 30,000 from 1.3e-6
+    to 5.8e-7 for about 1.5 times stage 2's time (``docs/methods.md``)."""
     ipm_certified_stop: bool = True
     """Stop each trajectory stage's IPM as soon as its certified gap (a valid dual bound from
     the iterate's multipliers against its forces) is within ``gap_tol`` (stage 1: half of it,
@@ -142,6 +148,10 @@ class Settings:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"Settings.{name} must be an integer >= 0, got {v!r}")
+        if self.ipm_stage2_refine is not None and not (
+                isinstance(self.ipm_stage2_refine, int) and self.ipm_stage2_refine >= 1):
+            raise ValueError(f"Settings.ipm_stage2_refine must be None or an integer >= 1, "
+                             f"got {self.ipm_stage2_refine!r}")
         if not 0 < self.ipm_step_fraction < 1:
             raise ValueError(f"Settings.ipm_step_fraction must be in (0, 1), got "
                              f"{self.ipm_step_fraction!r}")

@@ -175,6 +175,8 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
     if stage == 1:
         # stage 1 carries the certificate: refine every direction, for accurate multipliers
         kw.update(refine=settings.ipm_stage1_refine, refine_gap=np.inf)
+    elif settings.ipm_stage2_refine is not None:
+        kw.update(refine=settings.ipm_stage2_refine, refine_gap=np.inf)
     if tight_primal is None:
         tight_primal = problem.n_samples >= settings.stage2_primal_samples
     tight_primal = bool(stage == 2 and objective.kind == "penalty" and tight_primal)

@@ -3,6 +3,7 @@
 Usage::
 
     python -m benchmarks.bench_certified_stop [--lengths 628 3000 10000] \
+        [--kinds penalty constrained] [--stage2-refine N] \
         [--out benchmarks/results/certified_stop]
 
 For each length (2 x 2, the paper trajectory resampled, ``w = 500``; and the constrained form
@@ -12,6 +13,9 @@ stops as soon as its certified gap meets ``gap_tol``) and with
 ``Settings(ipm_certified_stop=False)`` (the IPM's own test at ``ipm_tol``). Reports the
 iterations of both stages, the time and both certified gaps. Writes ``certified_stop.md`` and
 ``certified_stop.json``.
+
+``--stage2-refine N`` adds a third solve, ``Settings(ipm_stage2_refine=N)`` (the certified stop
+with every stage-2 direction refined ``N`` times), and names the files ``stage2_refine.*``.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ W = 500.0
 K628 = 2.65
 
 
-def stop_case(T: int, kind: str) -> dict:
+def stop_case(T: int, kind: str, stage2_refine: int | None = None) -> dict:
     """Both stopping rules on one problem, in one fresh process."""
     from allocator import AllocationProblem, Settings, allocate
     from dynamics import inverse_dynamics, paper_model, paper_trajectory
@@ -44,8 +48,10 @@ def stop_case(T: int, kind: str) -> dict:
           else dict(max_mutation=K628 * 628 / T))
     allocate(AllocationProblem(d.J[:8], d.b[:8]), kind, progress=False, **kw)  # kernels load
     out = {"T": T, "kind": kind}
-    for name, settings in (("certified", Settings()),
-                           ("ipm_test", Settings(ipm_certified_stop=False))):
+    configs = [("certified", Settings()), ("ipm_test", Settings(ipm_certified_stop=False))]
+    if stage2_refine is not None:
+        configs.append(("refined", Settings(ipm_stage2_refine=stage2_refine)))
+    for name, settings in configs:
         t0 = time.perf_counter()
         a = allocate(prob, kind, settings=settings, progress=False, **kw)
         tr = a.trajectory
@@ -56,19 +62,32 @@ def stop_case(T: int, kind: str) -> dict:
 
 
 def run(lengths=(628, 3000, 10000), out_dir=None, timeout: float = 1800.0,
-        progress=True) -> dict:
-    out = prepare_out_dir(out_dir, "certified_stop")
-    cases = [(T, k) for T in lengths for k in ("penalty", "constrained")]
+        progress=True, kinds=("penalty", "constrained"), stage2_refine: int | None = None) -> dict:
+    name = "certified_stop" if stage2_refine is None else "stage2_refine"
+    out = prepare_out_dir(out_dir, name)
+    cases = [(T, k) for T in lengths for k in kinds]
     results = []
     with Reporter(progress, total=len(cases)) as rep:
         for T, k in cases:
             rep(f"certified stop: T = {T}, {k}")
-            status, res = run_in_subprocess(stop_case, (T, k), timeout)
+            status, res = run_in_subprocess(stop_case, (T, k, stage2_refine), timeout)
             results.append(case_outcome(status, res, timeout, T=T, kind=k))
-        summary = {"machine": machine_info(), "w": W, "cases": results}
-        write_summary(out, "certified_stop", summary, _markdown(summary))
+        summary = {"machine": machine_info(), "w": W, "stage2_refine": stage2_refine,
+                   "command": _command(lengths, kinds, stage2_refine, name), "cases": results}
+        write_summary(out, name, summary, _markdown(summary))
         rep.done(f"results in {out}")
     return summary
+
+
+def _command(lengths, kinds, stage2_refine, name) -> str:
+    cmd = "python -m benchmarks.bench_certified_stop"
+    if tuple(lengths) != (628, 3000, 10000):
+        cmd += " --lengths " + " ".join(str(T) for T in lengths)
+    if tuple(kinds) != ("penalty", "constrained"):
+        cmd += " --kinds " + " ".join(kinds)
+    if stage2_refine is not None:
+        cmd += f" --stage2-refine {stage2_refine}"
+    return cmd + f" --out benchmarks/results/{name}"
 
 
 def _markdown(summary: dict) -> str:
@@ -77,16 +96,19 @@ def _markdown(summary: dict) -> str:
     rows = ["# Certified stop against the IPM's own test", ""]
     rows += machine_markdown(summary["machine"])
     rows += ["", "2 x 2, the paper trajectory resampled to T samples; penalty form w = 500, "
-             "constrained form K = 2.65 N x 628 / T. Both rules in one fresh process per row. "
-             "Command: `python -m benchmarks.bench_certified_stop --out "
-             "benchmarks/results/certified_stop`.", "",
+             "constrained form K = 2.65 N x 628 / T. All rules in one fresh process per row. "
+             f"Command: `{summary['command']}`.", "",
              "| T | form | rule | iterations (stage 1 + 2) | time [s] | stage-1 gap | "
              "stage-2 gap |", "|---|---|---|---|---|---|---|"]
     for c in summary["cases"]:
         if "status" in c:
             rows.append(f"| {c['T']} | {c['kind']} | {c['status']} | | | | |")
             continue
-        for name, label in (("certified", "certified stop"), ("ipm_test", "IPM test")):
+        labels = [("certified", "certified stop"), ("ipm_test", "IPM test")]
+        if summary.get("stage2_refine") is not None:
+            labels.append(("refined", f"certified stop, stage 2 refined "
+                                      f"{summary['stage2_refine']}x"))
+        for name, label in labels:
             r = c[name]
             rows.append(f"| {c['T']} | {c['kind']} | {label} | {r['it1']} + {r['it2']} | "
                         f"{r['time_s']:.2f} | {r['gap1']:.1e} | {r['gap2']:.1e} |")
@@ -96,9 +118,13 @@ def _markdown(summary: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lengths", type=int, nargs="+", default=[628, 3000, 10000])
+    ap.add_argument("--kinds", nargs="+", choices=("penalty", "constrained"),
+                    default=["penalty", "constrained"])
+    ap.add_argument("--stage2-refine", type=int, default=None,
+                    help="also solve with Settings(ipm_stage2_refine=N)")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    run(tuple(a.lengths), a.out)
+    run(tuple(a.lengths), a.out, kinds=tuple(a.kinds), stage2_refine=a.stage2_refine)
 
 
 if __name__ == "__main__":

@@ -39,6 +39,8 @@ def test_settings_are_frozen_and_documented():
     ({"ipm_fixed_global_iter": -1}, "ipm_fixed_global_iter must be an integer >= 0"),
     ({"ipm_fixed_global_iter": 2.5}, "ipm_fixed_global_iter"),
     ({"ipm_stage2_delta": 0.0}, "ipm_stage2_delta must be a number > 0"),
+    ({"ipm_stage2_refine": 0}, "ipm_stage2_refine must be None or an integer >= 1"),
+    ({"ipm_stage2_refine": 2.5}, "ipm_stage2_refine must be None or an integer >= 1"),
 ])
 def test_invalid_settings_name_the_field(kw, match):
     with pytest.raises(ValueError, match=match):

@@ -525,3 +525,29 @@ def test_long_stage2_runs_with_its_own_dual_regularisation(monkeypatch):
     stage_module.solve_stage(prob, obj, 2, "ipm", Settings(stage2_primal_samples=41))
     stage_module.solve_stage(prob, obj, 2, "ipm", long, delta=1e-12)
     assert seen == [(1, None), (2, 3e-9), (2, None), (2, 1e-12)]
+
+
+def test_stage2_refinement_setting_reaches_stage_2_only(monkeypatch):
+    """Settings.ipm_stage2_refine refines every stage-2 direction; stage 1 keeps
+    ipm_stage1_refine, and None leaves stage 2 to the IPM's default. The refined stage 2 is
+    still certified from its own multipliers."""
+    seen = []
+    real = stage_module.solve_staged
+
+    def spy(slp, settings, **kw):
+        seen.append((slp.meta["stage"], kw.get("refine"), kw.get("refine_gap")))
+        return real(slp, settings, **kw)
+
+    monkeypatch.setattr(stage_module, "solve_staged", spy)
+    prob = synthetic_problem(40, 12, seed=3)
+    obj = stage_module.TrajectoryObjective("penalty", w=5.0)
+    refined = Settings(ipm_stage2_refine=6, ipm_stage1_refine=2)
+    one = stage_module.solve_stage(prob, obj, 1, "ipm", refined)
+    V1 = float(obj.values(one.forces).max())
+    two = stage_module.solve_stage(prob, obj, 2, "ipm", refined)
+    stage_module.solve_stage(prob, obj, 2, "ipm", Settings())
+    assert seen == [(1, 2, np.inf), (2, 6, np.inf), (2, None, None)]
+    V_t = obj.values(two.forces)
+    assert V_t.max() <= V1 * (1 + 1e-7)
+    bound = two.lower_bound(float(V_t.max()))
+    assert (V_t.sum() - bound) / V_t.sum() <= Settings().gap_tol
