@@ -96,9 +96,10 @@ class Settings:
     ipm_stage2_refine: int | None = None
     """Refinement steps of every stage-2 direction (and of its continuation with ``S`` fixed);
     ``None``: the IPM's default (see ``ipm_refine_all_rows``). Stage 2's certificate is the
-    complementarity of its last iterate, and more accurate directions let ``mu`` fall further
-    before rounding stops it: 8 steps take the stage-2 gap of 2 x 2 at T = 30,000 from 1.3e-6
-    to 5.8e-7 for about 1.5 times stage 2's time (``docs/methods.md``)."""
+    complementarity of its last iterate, and more accurate directions can let ``mu`` fall
+    further before rounding stops it: on 2 x 2 at T = 30,000, 8 steps take the stage-2 gap from
+    1.3e-6 to 3.3e-7 (the allocation 198 s instead of 149 s), while 16 steps end at 4.6e-6
+    (``docs/methods.md``)."""
     ipm_certified_stop: bool = True
     """Stop each trajectory stage's IPM as soon as its certified gap (a valid dual bound from
     the iterate's multipliers against its forces) is within ``gap_tol`` (stage 1: half of it,
