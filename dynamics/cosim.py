@@ -314,6 +314,17 @@ def _leg_motion(model, path: _Path, t: np.ndarray, chunk: int = 4096):
     return tuple(np.concatenate(v) for v in out)
 
 
+def _unstable(d) -> bool:
+    """MuJoCo flagged the state as unstable (a NaN, an infinity or a value beyond its limit in
+    ``qpos``, ``qvel`` or ``qacc``). A huge value can still be finite, and with auto-reset off
+    MuJoCo keeps it, so its warning counters are checked as well as finiteness."""
+    import mujoco
+
+    bad = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+           mujoco.mjtWarning.mjWARN_BADQACC)
+    return any(d.warning[int(k)].number > 0 for k in bad)
+
+
 @contextmanager
 def _mujoco_warnings_logged():
     """Route MuJoCo's own warnings (an unstable simulation) to ``logging`` while a run lasts,
@@ -512,7 +523,7 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
         if spline is not None:
             d.ctrl[:] = F[i, mm.force_legs]
         mujoco.mj_forward(m, d)
-        if not (np.isfinite(d.qpos).all() and abs(d.time - traj.t[i]) < 1e-6):
+        if _unstable(d) or not (np.isfinite(d.qpos).all() and abs(d.time - traj.t[i]) < 1e-6):
             raise SimulationError(f"the simulation diverged before sample {i + 1} "
                                   f"(t = {traj.t[i]:g} s)")
         pose[i], R = _pose_from(d.qpos)
@@ -594,7 +605,7 @@ def open_loop(model, traj, forces, *, drift_limit: float = 1e-3,
         d.ctrl[:] = ctrl[j]
         mujoco.mj_step(m, d)
         e = float(np.linalg.norm(d.qpos[:3] - q_ref[j, :3]))
-        if not np.isfinite(e):
+        if _unstable(d) or not np.isfinite(e):
             raise SimulationError(f"the open-loop simulation diverged at t = {d.time:g} s")
         ts.append(d.time - traj.t[0])
         drift.append(e)
