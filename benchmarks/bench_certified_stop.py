@@ -34,6 +34,8 @@ from .common import (
 
 W = 500.0
 K628 = 2.65
+LENGTHS = (628, 3000, 10000)
+KINDS = ("penalty", "constrained")
 
 
 def stop_case(T: int, kind: str, stage2_refine: int | None = None) -> dict:
@@ -61,8 +63,8 @@ def stop_case(T: int, kind: str, stage2_refine: int | None = None) -> dict:
     return out
 
 
-def run(lengths=(628, 3000, 10000), out_dir=None, timeout: float = 1800.0,
-        progress=True, kinds=("penalty", "constrained"), stage2_refine: int | None = None) -> dict:
+def run(lengths=LENGTHS, out_dir=None, timeout: float = 1800.0,
+        progress=True, kinds=KINDS, stage2_refine: int | None = None) -> dict:
     name = "certified_stop" if stage2_refine is None else "stage2_refine"
     out = prepare_out_dir(out_dir, name)
     cases = [(T, k) for T in lengths for k in kinds]
@@ -81,9 +83,9 @@ def run(lengths=(628, 3000, 10000), out_dir=None, timeout: float = 1800.0,
 
 def _command(lengths, kinds, stage2_refine, name) -> str:
     cmd = "python -m benchmarks.bench_certified_stop"
-    if tuple(lengths) != (628, 3000, 10000):
+    if tuple(lengths) != LENGTHS:
         cmd += " --lengths " + " ".join(str(T) for T in lengths)
-    if tuple(kinds) != ("penalty", "constrained"):
+    if tuple(kinds) != KINDS:
         cmd += " --kinds " + " ".join(kinds)
     if stage2_refine is not None:
         cmd += f" --stage2-refine {stage2_refine}"
@@ -117,9 +119,8 @@ def _markdown(summary: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lengths", type=int, nargs="+", default=[628, 3000, 10000])
-    ap.add_argument("--kinds", nargs="+", choices=("penalty", "constrained"),
-                    default=["penalty", "constrained"])
+    ap.add_argument("--lengths", type=int, nargs="+", default=list(LENGTHS))
+    ap.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
     ap.add_argument("--stage2-refine", type=int, default=None,
                     help="also solve with Settings(ipm_stage2_refine=N)")
     ap.add_argument("--out", default=None)

@@ -44,6 +44,19 @@ def _stage_of(args) -> int:
     return args[2]
 
 
+def _spy_solve_staged(monkeypatch, *keys):
+    """Record ``(stage, kwargs[key]...)`` of every banded-IPM solve a stage makes."""
+    real = stage_module.solve_staged
+    seen = []
+
+    def spy(slp, settings, **kw):
+        seen.append((slp.meta["stage"], *(kw.get(k) for k in keys)))
+        return real(slp, settings, **kw)
+
+    monkeypatch.setattr(stage_module, "solve_staged", spy)
+    return seen
+
+
 def test_paper_2x2_stages_are_certified_and_consistent(paper_problem):
     """The paper's 2 x 2 case at w = 500: stage 1 certified, stage 2 within its cap, the
     reported objectives recomputed from the forces."""
@@ -509,14 +522,7 @@ def test_long_stage2_runs_with_its_own_dual_regularisation(monkeypatch):
     """From stage2_primal_samples samples on, stage 2 of the penalty form is solved with
     ipm_stage2_delta (its dual residual is held relative to M); stage 1, and stage 2 below
     that length, keep ipm_delta; an explicit delta wins."""
-    seen = []
-    real = stage_module.solve_staged
-
-    def spy(slp, settings, **kw):
-        seen.append((slp.meta["stage"], kw.get("delta")))
-        return real(slp, settings, **kw)
-
-    monkeypatch.setattr(stage_module, "solve_staged", spy)
+    seen = _spy_solve_staged(monkeypatch, "delta")
     prob = synthetic_problem(40, 12, seed=3)
     obj = stage_module.TrajectoryObjective("penalty", w=5.0)
     long = Settings(stage2_primal_samples=40, ipm_stage2_delta=3e-9)
@@ -531,14 +537,7 @@ def test_stage2_refinement_setting_reaches_stage_2_only(monkeypatch):
     """Settings.ipm_stage2_refine refines every stage-2 direction; stage 1 keeps
     ipm_stage1_refine, and None leaves stage 2 to the IPM's default. The refined stage 2 is
     still certified from its own multipliers."""
-    seen = []
-    real = stage_module.solve_staged
-
-    def spy(slp, settings, **kw):
-        seen.append((slp.meta["stage"], kw.get("refine"), kw.get("refine_gap")))
-        return real(slp, settings, **kw)
-
-    monkeypatch.setattr(stage_module, "solve_staged", spy)
+    seen = _spy_solve_staged(monkeypatch, "refine", "refine_gap")
     prob = synthetic_problem(40, 12, seed=3)
     obj = stage_module.TrajectoryObjective("penalty", w=5.0)
     refined = Settings(ipm_stage2_refine=6, ipm_stage1_refine=2)
