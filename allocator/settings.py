@@ -8,6 +8,7 @@ and ``docs/methods.md``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 __all__ = ["Settings", "KERNELS", "TRAJECTORY_SOLVERS"]
@@ -100,6 +101,12 @@ class Settings:
     further before rounding stops it: on 2 x 2 at T = 30,000, 8 steps take the stage-2 gap from
     1.3e-6 to 3.3e-7 (the allocation 198 s instead of 149 s), while 16 steps end at 4.6e-6
     (``docs/methods.md``)."""
+    ipm_purify_ratios: tuple[float, ...] = (1e-2, 1e-4)
+    """Stage 2's certificate also tries the multipliers kept only on the rows the iterate calls
+    active (multiplier above this ratio times the slack) and projected there to dual
+    feasibility, one projection per ratio, in order, until one certifies ``gap_tol``; the best
+    is kept. It removes the complementarity of the inactive rows, which at a centred iterate
+    is most of the gap (``docs/methods.md``, "Purified multipliers"). ``()`` turns it off."""
     ipm_certified_stop: bool = True
     """Stop each trajectory stage's IPM as soon as its certified gap (a valid dual bound from
     the iterate's multipliers against its forces) is within ``gap_tol`` (stage 1: half of it,
@@ -160,6 +167,14 @@ class Settings:
             raise ValueError(f"Settings.kernels must be one of {KERNELS}, got {self.kernels!r}")
         if not self.ipm_retry_deltas:
             raise ValueError("Settings.ipm_retry_deltas must hold at least one value")
+        try:
+            ratios = tuple(self.ipm_purify_ratios)
+        except TypeError:
+            ratios = (None,)
+        if not all(isinstance(r, int | float) and 0 < r < math.inf for r in ratios):
+            raise ValueError(f"Settings.ipm_purify_ratios must hold numbers > 0, got "
+                             f"{self.ipm_purify_ratios!r}")
+        object.__setattr__(self, "ipm_purify_ratios", ratios)
         object.__setattr__(self, "stage2_penalty_retries", tuple(self.stage2_penalty_retries))
         object.__setattr__(self, "ipm_retry_deltas", tuple(self.ipm_retry_deltas))
 

@@ -3,7 +3,7 @@
 Usage::
 
     python -m benchmarks.bench_certified_stop [--lengths 628 3000 10000] \
-        [--kinds penalty constrained] [--stage2-refine N] \
+        [--kinds penalty constrained] [--stage2-refine N] [--unpurified] \
         [--out benchmarks/results/certified_stop]
 
 For each length (2 x 2, the paper trajectory resampled, ``w = 500``; and the constrained form
@@ -14,8 +14,10 @@ stops as soon as its certified gap meets ``gap_tol``) and with
 iterations of both stages, the time and both certified gaps. Writes ``certified_stop.md`` and
 ``certified_stop.json``.
 
-``--stage2-refine N`` adds a third solve, ``Settings(ipm_stage2_refine=N)`` (the certified stop
+``--stage2-refine N`` adds a solve with ``Settings(ipm_stage2_refine=N)`` (the certified stop
 with every stage-2 direction refined ``N`` times), and names the files ``stage2_refine.*``.
+``--unpurified`` adds one with ``Settings(ipm_purify_ratios=())`` (stage 2 certified from its
+projected multipliers only, without the purified ones).
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ LENGTHS = (628, 3000, 10000)
 KINDS = ("penalty", "constrained")
 
 
-def stop_case(T: int, kind: str, stage2_refine: int | None = None) -> dict:
+def stop_case(T: int, kind: str, stage2_refine: int | None = None,
+              unpurified: bool = False) -> dict:
     """Both stopping rules on one problem, in one fresh process."""
     from allocator import AllocationProblem, Settings, allocate
     from dynamics import inverse_dynamics, paper_model, paper_trajectory
@@ -53,6 +56,8 @@ def stop_case(T: int, kind: str, stage2_refine: int | None = None) -> dict:
     configs = [("certified", Settings()), ("ipm_test", Settings(ipm_certified_stop=False))]
     if stage2_refine is not None:
         configs.append(("refined", Settings(ipm_stage2_refine=stage2_refine)))
+    if unpurified:
+        configs.append(("unpurified", Settings(ipm_purify_ratios=())))
     for name, settings in configs:
         t0 = time.perf_counter()
         a = allocate(prob, kind, settings=settings, progress=False, **kw)
@@ -64,7 +69,8 @@ def stop_case(T: int, kind: str, stage2_refine: int | None = None) -> dict:
 
 
 def run(lengths=LENGTHS, out_dir=None, timeout: float = 1800.0,
-        progress=True, kinds=KINDS, stage2_refine: int | None = None) -> dict:
+        progress=True, kinds=KINDS, stage2_refine: int | None = None,
+        unpurified: bool = False) -> dict:
     name = "certified_stop" if stage2_refine is None else "stage2_refine"
     out = prepare_out_dir(out_dir, name)
     cases = [(T, k) for T in lengths for k in kinds]
@@ -72,16 +78,19 @@ def run(lengths=LENGTHS, out_dir=None, timeout: float = 1800.0,
     with Reporter(progress, total=len(cases)) as rep:
         for T, k in cases:
             rep(f"certified stop: T = {T}, {k}")
-            status, res = run_in_subprocess(stop_case, (T, k, stage2_refine), timeout)
+            status, res = run_in_subprocess(stop_case, (T, k, stage2_refine, unpurified),
+                                            timeout)
             results.append(case_outcome(status, res, timeout, T=T, kind=k))
         summary = {"machine": machine_info(), "w": W, "stage2_refine": stage2_refine,
-                   "command": _command(lengths, kinds, stage2_refine, name), "cases": results}
+                   "unpurified": unpurified,
+                   "command": _command(lengths, kinds, stage2_refine, unpurified, name),
+                   "cases": results}
         write_summary(out, name, summary, _markdown(summary))
         rep.done(f"results in {out}")
     return summary
 
 
-def _command(lengths, kinds, stage2_refine, name) -> str:
+def _command(lengths, kinds, stage2_refine, unpurified, name) -> str:
     cmd = "python -m benchmarks.bench_certified_stop"
     if tuple(lengths) != LENGTHS:
         cmd += " --lengths " + " ".join(str(T) for T in lengths)
@@ -89,6 +98,8 @@ def _command(lengths, kinds, stage2_refine, name) -> str:
         cmd += " --kinds " + " ".join(kinds)
     if stage2_refine is not None:
         cmd += f" --stage2-refine {stage2_refine}"
+    if unpurified:
+        cmd += " --unpurified"
     return cmd + f" --out benchmarks/results/{name}"
 
 
@@ -110,6 +121,8 @@ def _markdown(summary: dict) -> str:
         if summary.get("stage2_refine") is not None:
             labels.append(("refined", f"certified stop, stage 2 refined "
                                       f"{summary['stage2_refine']}x"))
+        if summary.get("unpurified"):
+            labels.append(("unpurified", "certified stop, stage 2 not purified"))
         for name, label in labels:
             r = c[name]
             rows.append(f"| {c['T']} | {c['kind']} | {label} | {r['it1']} + {r['it2']} | "
@@ -123,9 +136,12 @@ def main() -> None:
     ap.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
     ap.add_argument("--stage2-refine", type=int, default=None,
                     help="also solve with Settings(ipm_stage2_refine=N)")
+    ap.add_argument("--unpurified", action="store_true",
+                    help="also solve with Settings(ipm_purify_ratios=())")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    run(tuple(a.lengths), a.out, kinds=tuple(a.kinds), stage2_refine=a.stage2_refine)
+    run(tuple(a.lengths), a.out, kinds=tuple(a.kinds), stage2_refine=a.stage2_refine,
+        unpurified=a.unpurified)
 
 
 if __name__ == "__main__":

@@ -50,7 +50,11 @@ Progress = bool | Callable[[str], None] | None
 stage's message (see :class:`Reporter` for the optional methods it may have), or
 ``False``/``None`` for silence."""
 
-_PACKAGES = ("numpy", "scipy", "daqp", "clarabel", "highspy", "matplotlib", "mcpm-alloc")
+_PACKAGES = ("numpy", "scipy", "numba", "daqp", "clarabel", "highspy", "piqp", "mujoco", "dask",
+             "matplotlib", "mcpm-alloc")
+# vector instruction sets that change how the compiled kernels round (results at the limit of
+# double precision, such as stage 2's gap at 30,000 samples, differ between machines with them)
+_SIMD_FLAGS = ("avx512f", "avx2", "fma")
 
 
 # ----------------------------------------------------------------------------- output
@@ -187,12 +191,16 @@ def case_outcome(status: str, res, timeout: float, **case) -> dict:
 
 
 def machine_info() -> dict:
-    """CPU model, cores available and reported, Python, platform and package versions."""
-    model = "unknown"
+    """CPU model and vector instruction sets, cores available and reported, Python, platform
+    and package versions."""
+    model, simd = "unknown", []
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith("model name") and model == "unknown":
                 model = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                simd = [f for f in _SIMD_FLAGS if f in flags]
                 break
     except OSError:
         pass
@@ -206,7 +214,8 @@ def machine_info() -> dict:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             versions[pkg] = "not installed"
-    return {"cpu_model": model, "cores_available": cores, "cpu_count": os.cpu_count(),
+    return {"cpu_model": model, "simd": simd, "cores_available": cores,
+            "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "platform": platform.platform(),
             "packages": versions}
 
@@ -214,7 +223,8 @@ def machine_info() -> dict:
 def machine_markdown(m: dict) -> list[str]:
     """The Markdown lines (machine, packages, blank) describing :func:`machine_info`'s dict."""
     pk = ", ".join(f"{k} {v}" for k, v in m["packages"].items())
-    return [f"Machine: {m['cpu_model']}, {m['cores_available']} cores available "
+    simd = ", ".join(m.get("simd") or ["none of " + "/".join(_SIMD_FLAGS)])
+    return [f"Machine: {m['cpu_model']} ({simd}), {m['cores_available']} cores available "
             f"({m['cpu_count']} reported), Python {m['python']}, {m['platform']}.",
             f"Packages: {pk}.", ""]
 

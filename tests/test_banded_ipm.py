@@ -538,3 +538,52 @@ def test_stage2_returns_its_best_certified_iterate_among_the_converged(stage2_we
     assert sol.status == Status.OPTIMAL and sol.gap <= 1e-9
     returned = certified_gap(prob, obj, slp, 2, sol.y, sol.lam, 1e-7)
     assert returned == min(seen)
+
+
+@pytest.mark.parametrize("ratios", [(), (1e-2,), (1e-2, 1e-4)])
+def test_stage2_tries_each_purification_ratio_once_when_its_certificate_is_unmet(
+        stage2_weighted, monkeypatch, ratios):
+    """Settings.ipm_purify_ratios reaches the end of a projected-certificate solve: each ratio
+    is tried once on the best-certified iterate while the certificate misses its tolerance, and
+    the multipliers returned are those of the smallest certificate seen."""
+    from allocator.stage import certified_gap
+
+    prob, obj, slp = stage2_weighted
+    calls = []
+    real = banded_ipm._purified
+
+    def spy(op, lam, w, c, cg, ratio, **kw):
+        calls.append(ratio)
+        return real(op, lam, w, c, cg, ratio, **kw)
+
+    monkeypatch.setattr(banded_ipm, "_purified", spy)
+    seen = []
+
+    def check(y, s, lam):
+        seen.append(certified_gap(prob, obj, slp, 2, y, lam, 1e-7))
+        return seen[-1]
+
+    sol = solve_staged(slp, Settings(ipm_purify_ratios=ratios), tol=1e-9, certify=False,
+                       certificate=check, certificate_tol=1e-16, certificate_alone=False,
+                       certificate_projected=True)
+    assert tuple(calls) == ratios
+    assert certified_gap(prob, obj, slp, 2, sol.y, sol.lam, 1e-7) == min(seen)
+
+
+def test_a_certificate_alone_returns_its_best_certified_iterate_short_of_the_own_test(
+        stage2_weighted):
+    """With ``certificate_alone`` the certificate is the whole test: an IPM stopped by its
+    iteration limit before its own test holds returns the iterate whose certificate was the
+    smallest, even where its own merit prefers a later one (here the certificate, which the
+    caller defines, rates its first iterate best and every later one worse)."""
+    prob, obj, slp = stage2_weighted
+    asked = []
+
+    def check(y, s, lam):
+        asked.append(y)
+        return 1e-3 if len(asked) == 1 else 1e-2
+
+    sol = solve_staged(slp, Settings(ipm_purify_ratios=()), tol=1e-12, max_iter=24,
+                       certify=False, certificate=check, certificate_tol=1e-16)
+    assert sol.status == Status.MAX_ITER and len(asked) >= 3
+    np.testing.assert_array_equal(sol.y, asked[0])

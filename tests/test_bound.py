@@ -176,3 +176,47 @@ def test_trajectory_stages_stop_on_their_certified_gap(problems, kind):
     # the stage-2 bound is below the least sum of V_t under the returned forces' own V
     V = float(penalty_values(fast.forces, fast.w).max())
     assert fast.trajectory.stage2.bound <= _optimum(prob, kind, stage=2, cap=V) * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("name", ["free", "limited"])
+def test_purified_stage2_multipliers_are_valid_and_drop_the_inactive_complementarity(problems,
+                                                                                    name):
+    """Stage 2's multipliers kept on the rows an iterate calls active and projected there to
+    dual feasibility: zero elsewhere, dual feasible to rounding, a bound below the HiGHS
+    optimum of the capped stage 2, and, at the centred iterates of the IPM's last stretch
+    (certificates 1e-10 to 1e-3), at most half the certified gap of the plain projection,
+    because the inactive rows' share of the complementarity is gone."""
+    from allocator.backends import banded_ipm
+    from allocator.formulations.staged import staged_forces, trajectory_dual_bound
+    from allocator.stage import TrajectoryObjective, certified_gap
+
+    prob = problems[name]
+    obj = TrajectoryObjective("penalty", w=W)
+    slp = build_penalty_trajectory(prob, W, stage=2, cap=None, cap_penalty=1000.0,
+                                   stage2="weighted")
+    st = Settings()
+    op = banded_ipm._operator(slp, st)
+    c, cg, e = np.asarray(slp.c, float), float(slp.c_glob), np.asarray(slp.e, float)
+    iterates = []
+
+    def record(y, s, lam):
+        iterates.append((y, s, lam))
+        return np.inf
+
+    solve_staged(slp, st, tol=1e-9, certify=False, certificate=record, certificate_alone=False)
+    compared = 0
+    for y, s, lam in iterates:
+        w = e - op.apply(y, s)
+        pure = banded_ipm._purified(op, lam, w, c, cg, 1e-2)
+        assert pure.min() >= 0 and np.all(pure[lam <= 1e-2 * w] == 0)
+        ry, rs = op.apply_t(pure)
+        assert max(np.abs(ry + c).max(), abs(rs + cg)) <= 1e-9 * (1 + abs(cg))
+        V_t = penalty_values(staged_forces(prob, slp, y), W)
+        cap = float(V_t.max())
+        lb = trajectory_dual_bound(prob, slp, pure, cap=cap, price=cap)
+        assert lb <= _optimum(prob, "penalty", stage=2, cap=cap) * (1 + 1e-12)
+        plain = certified_gap(prob, obj, slp, 2, y, banded_ipm._projected(op, lam, c, cg), 1)
+        if 1e-10 < plain <= 1e-3:
+            compared += 1
+            assert certified_gap(prob, obj, slp, 2, y, pure, 1) <= 0.5 * plain
+    assert compared >= 3

@@ -41,6 +41,9 @@ def test_settings_are_frozen_and_documented():
     ({"ipm_stage2_delta": 0.0}, "ipm_stage2_delta must be a number > 0"),
     ({"ipm_stage2_refine": 0}, "ipm_stage2_refine must be None or an integer >= 1"),
     ({"ipm_stage2_refine": 2.5}, "ipm_stage2_refine must be None or an integer >= 1"),
+    ({"ipm_purify_ratios": 1e-2}, "ipm_purify_ratios must hold numbers > 0"),
+    ({"ipm_purify_ratios": (1e-2, 0.0)}, "ipm_purify_ratios must hold numbers > 0"),
+    ({"ipm_purify_ratios": (float("inf"),)}, "ipm_purify_ratios must hold numbers > 0"),
 ])
 def test_invalid_settings_name_the_field(kw, match):
     with pytest.raises(ValueError, match=match):

@@ -524,6 +524,48 @@ def _projected(op: _Op, lam: np.ndarray, c: np.ndarray, cg: float) -> np.ndarray
     return out if np.isfinite(out).all() else None
 
 
+def _purified(op: _Op, lam: np.ndarray, w: np.ndarray, c: np.ndarray, cg: float,
+              ratio: float, rounds: int = 3) -> np.ndarray | None:
+    r"""``lam`` kept only on the rows it calls active (:math:`\lambda_i > r\,w_i`, ``r =
+    ratio``) and projected there onto :math:`A^\top\lambda + c = 0` (weights
+    :math:`\lambda`, so the rows set to zero stay zero); rows whose multiplier turns
+    negative are dropped too and the projection repeated, at most ``rounds`` times. Returns
+    the last projection clipped at zero (``None`` if a factorisation fails).
+
+    At a well-centred iterate every product :math:`w_i\lambda_i` is about ``mu``, so the
+    complementarity that a weak-duality bound pays is ``mu`` times the number of rows; on
+    the active rows alone it is a fraction of that. The arithmetic is the projection's, and
+    the bound the caller builds from the result is valid whatever it holds.
+    """
+    cur = np.where(lam > ratio * w, lam, 0.0)
+    out = None
+    for _ in range(rounds):
+        out = _projected(op, cur, c, cg)
+        if out is None:
+            return None
+        neg = out < 0
+        if not neg.any():
+            return out
+        cur = np.where(neg, 0.0, out)
+    return np.maximum(out, 0.0)
+
+
+def _purify_best(op: _Op, best: dict, certificate, certificate_tol: float, c: np.ndarray,
+                 cg: float, ratios: tuple[float, ...]) -> None:
+    """Certify the purified multipliers of the best-certified iterate ``best`` at each of
+    ``ratios`` in turn (see :func:`_purified`), until one meets ``certificate_tol``; the best
+    certificate and its multipliers replace ``best["cgap"]`` and ``best["lam"]``."""
+    for ratio in ratios:
+        if best["cgap"] <= certificate_tol:
+            break
+        lam_q = _purified(op, best["lam"], best["w"], c, cg, ratio)
+        qgap = np.inf if lam_q is None else certificate(best["y"], best["s"], lam_q)
+        log.info("banded IPM: multipliers purified at %.0e: certified gap %.2e -> %.2e",
+                 ratio, best["cgap"], qgap)
+        if qgap < best["cgap"]:
+            best.update(cgap=qgap, lam=lam_q)
+
+
 def _certified_dual(
     op: _Op, lam: np.ndarray, w: np.ndarray, e: np.ndarray, c: np.ndarray, cg: float
 ) -> float:
@@ -942,12 +984,17 @@ def _solve_once(slp: StagedLP, settings: Settings, *, tol: float, primal_tol: fl
         status = Status.NUMERICAL_ERROR
     if status in (Status.INFEASIBLE, Status.UNBOUNDED) or best is None:
         return _finish(slp, t0, status, it, None, -np.inf, False)
+    if certificate_projected and certified_best is not None and \
+            certified_best["cgap"] > certificate_tol:
+        _purify_best(op, certified_best, certificate, certificate_tol, c, cg,
+                     settings.ipm_purify_ratios)
     if certified_best is not None and (
-            certified_best["cgap"] <= certificate_tol
+            certified_best["cgap"] <= certificate_tol or certificate_alone
             or (certified_best["gap"] <= tol and certified_best["pres"] <= ptol
                 and certified_best["dres"] <= dual_tol)):
-        # certified by the caller (though the IPM's own test may fail), or the best certified
-        # of the iterates that pass the IPM's own test
+        # certified by the caller (though the IPM's own test may fail); the best certified
+        # iterate when the certificate covers everything the caller needs; else the best
+        # certified of the iterates that pass the IPM's own test
         best = certified_best
     if status != Status.OPTIMAL:
         ok = best["gap"] <= tol and best["pres"] <= ptol and best["dres"] <= dual_tol
