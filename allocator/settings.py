@@ -97,10 +97,9 @@ class Settings:
     ipm_stage2_refine: int | None = None
     """Refinement steps of every stage-2 direction (and of its continuation with ``S`` fixed);
     ``None``: the IPM's default (see ``ipm_refine_all_rows``). Stage 2's certificate is the
-    complementarity of its last iterate, and more accurate directions can let ``mu`` fall
-    further before rounding stops it: on 2 x 2 at T = 30,000, 8 steps take the stage-2 gap from
-    1.3e-6 to 3.3e-7 (the allocation 198 s instead of 149 s), while 16 steps end at 4.6e-6
-    (``docs/methods.md``)."""
+    complementarity of its last iterate, and more accurate directions may let ``mu`` fall
+    further before rounding stops it; measured on 2 x 2 at T = 30,000 they do not reliably
+    (8 steps: a stage-2 gap of 1.5e-2 against 9.7e-7 with ``None``; ``docs/performance.md``)."""
     ipm_purify_ratios: tuple[float, ...] = (1e-2, 1e-4)
     """Stage 2's certificate also tries the multipliers kept only on the rows the iterate calls
     active (multiplier above this ratio times the slack) and projected there to dual

@@ -751,7 +751,10 @@ def solve_staged(
         ``certificate_tol``, also certify the multipliers projected onto
         :math:`A^\top\lambda + c = 0` (weights :math:`\lambda`, one factorisation) and keep
         the better of the two. It removes the dual residual that the last iterations leave
-        where the objective mixes two scales (stage 2's ``M S + mean V``).
+        where the objective mixes two scales (stage 2's ``M S + mean V``). If the best
+        certified iterate still misses ``certificate_tol`` when the IPM stops, its multipliers
+        purified at each of ``settings.ipm_purify_ratios`` (kept on the rows it calls active
+        and projected there, :func:`_purified`) are certified as well, and the best is kept.
     fix_global : bool
         If the certificate still misses ``certificate_tol`` at the end, fix the global scalar
         at its value and go on from the final iterate with the LP that remains (rows
