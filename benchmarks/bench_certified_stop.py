@@ -15,7 +15,8 @@ iterations of both stages, the time and both certified gaps. Writes ``certified_
 ``certified_stop.json``.
 
 ``--stage2-refine N`` adds a solve with ``Settings(ipm_stage2_refine=N)`` (the certified stop
-with every stage-2 direction refined ``N`` times), and names the files ``stage2_refine.*``.
+with every stage-2 direction refined ``N`` times), and names the files ``end_game.*`` (in the
+same ``certified_stop`` folder).
 ``--unpurified`` adds one with ``Settings(ipm_purify_ratios=())`` (stage 2 certified from its
 projected multipliers only, without the purified ones).
 """
@@ -71,8 +72,8 @@ def stop_case(T: int, kind: str, stage2_refine: int | None = None,
 def run(lengths=LENGTHS, out_dir=None, timeout: float = 1800.0,
         progress=True, kinds=KINDS, stage2_refine: int | None = None,
         unpurified: bool = False) -> dict:
-    name = "certified_stop" if stage2_refine is None else "stage2_refine"
-    out = prepare_out_dir(out_dir, name)
+    name = "certified_stop" if stage2_refine is None else "end_game"
+    out = prepare_out_dir(out_dir, "certified_stop")
     cases = [(T, k) for T in lengths for k in kinds]
     results = []
     with Reporter(progress, total=len(cases)) as rep:
@@ -83,14 +84,14 @@ def run(lengths=LENGTHS, out_dir=None, timeout: float = 1800.0,
             results.append(case_outcome(status, res, timeout, T=T, kind=k))
         summary = {"machine": machine_info(), "w": W, "stage2_refine": stage2_refine,
                    "unpurified": unpurified,
-                   "command": _command(lengths, kinds, stage2_refine, unpurified, name),
+                   "command": _command(lengths, kinds, stage2_refine, unpurified),
                    "cases": results}
         write_summary(out, name, summary, _markdown(summary))
         rep.done(f"results in {out}")
     return summary
 
 
-def _command(lengths, kinds, stage2_refine, unpurified, name) -> str:
+def _command(lengths, kinds, stage2_refine, unpurified) -> str:
     cmd = "python -m benchmarks.bench_certified_stop"
     if tuple(lengths) != LENGTHS:
         cmd += " --lengths " + " ".join(str(T) for T in lengths)
@@ -100,7 +101,7 @@ def _command(lengths, kinds, stage2_refine, unpurified, name) -> str:
         cmd += f" --stage2-refine {stage2_refine}"
     if unpurified:
         cmd += " --unpurified"
-    return cmd + f" --out benchmarks/results/{name}"
+    return cmd + " --out benchmarks/results/certified_stop"
 
 
 def _markdown(summary: dict) -> str:
