@@ -17,6 +17,12 @@ method          objective                                               solved b
 
 ``"mp"`` and ``"moore_penrose"`` are other names of ``least_norm`` (:data:`ALIASES`).
 
+``w`` and ``K`` are per sample: ``U_t`` is the change of a force over one sample period. With
+the problem's ``sample_period`` ``dt`` [s] known they can be given per second instead,
+``w_rate = w dt`` [N per N/s] and ``max_rate = K / dt`` [N/s], so that the same numbers mean
+the same machine behaviour at any sampling rate; the result states both (``docs/conventions.md``,
+"Per-sample values and rates").
+
 Every result is verified from the returned forces (dynamics residual, bounds, mutation) and
 carries a :class:`~allocator.result.Certificate` (dual bound and relative gap). A gap above
 ``settings.gap_tol`` (default ``1e-7``) or a backend status short of optimal raises
@@ -25,6 +31,8 @@ the formulations in ``docs/methods.md``.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -94,21 +102,97 @@ def _check_w(w) -> float:
     return w
 
 
-def _check_K(K, problem: AllocationProblem) -> float:
+def _check_K(K, problem: AllocationProblem, name: str = "max_mutation",
+             origin: str = "") -> float:
+    """``K`` [N per sample] checked; errors name ``name`` and add ``origin`` (how ``K`` was
+    obtained from a rate)."""
     try:
         K = float(K)
     except (TypeError, ValueError) as err:
-        raise InvalidProblemError("max_mutation", f"must be a number, got {K!r}") from err
+        raise InvalidProblemError(name, f"must be a number, got {K!r}") from err
     if not (K > 0) or np.isnan(K):
-        raise InvalidProblemError("max_mutation", f"K must be > 0, got {K}")
+        raise InvalidProblemError(name, f"K{origin} must be > 0, got {K}")
     limit = K_MAX_SCALE * problem.force_scale
     if K > limit:
         free = 2.0 * float(np.abs(problem.least_norm).max())
-        raise InvalidProblemError("max_mutation", f"K = {K:g} N exceeds {limit:.3g} N "
+        raise InvalidProblemError(name, f"K{origin} = {K:g} N exceeds {limit:.3g} N "
                                   f"({K_MAX_SCALE:g} times the force scale); any K >= "
                                   f"{free:.6g} N (twice the peak least-norm force) already "
                                   f"leaves the forces unconstrained")
     return K
+
+
+def _check_rate(name: str, value, positive: bool) -> float:
+    """A rate argument as a finite float, ``> 0`` (``positive``) or ``>= 0``."""
+    if isinstance(value, bool):
+        raise InvalidProblemError(name, f"must be a number, got {value!r}")
+    try:
+        value = float(value)
+    except (TypeError, ValueError) as err:
+        raise InvalidProblemError(name, f"must be a number, got {value!r}") from err
+    if not np.isfinite(value) or (value <= 0 if positive else value < 0):
+        raise InvalidProblemError(name, f"must be finite and {'>' if positive else '>='} 0, "
+                                  f"got {value}")
+    return value
+
+
+def _sample_period(problem: AllocationProblem, name: str) -> float:
+    """The problem's sample period; raises naming ``name`` when it is unknown."""
+    if problem.sample_period is None:
+        raise InvalidProblemError(name, "a rate needs the sample period: give "
+                                  "AllocationProblem(..., sample_period=dt) [s] "
+                                  "(allocator.problem.uniform_sample_period(t) computes it "
+                                  "from uniformly spaced times)")
+    return problem.sample_period
+
+
+def _from_rates(problem: AllocationProblem, method: str, w, w_rate, max_mutation, max_rate):
+    """``(w, w_rate, max_mutation, max_rate)`` with the per-sample values of the rates
+    given: ``w = w_rate / dt``, ``K = max_rate * dt``. Raises naming a rate given with its
+    per-sample value, to a method it does not apply to, or without a sample period."""
+    if w_rate is not None:
+        if w is not None:
+            raise InvalidProblemError("w_rate", "give w (per sample) or w_rate (per second), "
+                                      "not both")
+        if method not in ("penalty", "family"):
+            raise InvalidProblemError("w_rate", f"applies to method='penalty' or 'family', "
+                                      f"not {method!r}")
+        w_rate = _check_rate("w_rate", w_rate, positive=False)
+        dt = _sample_period(problem, "w_rate")
+        w = w_rate / dt
+        if w > W_MAX:
+            raise InvalidProblemError("w_rate", f"w_rate = {w_rate:g} N per N/s at the sample "
+                                      f"period {dt:g} s is w = {w:g} per sample, above "
+                                      f"{W_MAX:g}: beyond it the peak force falls below the "
+                                      f"solvers' tolerance in V = H + w U (method="
+                                      f"'constrained' bounds the mutation)")
+    if max_rate is not None:
+        if max_mutation is not None:
+            raise InvalidProblemError("max_rate", "give max_mutation (per sample) or max_rate "
+                                      "(per second), not both")
+        if method != "constrained":
+            raise InvalidProblemError("max_rate", f"applies to method='constrained', not "
+                                      f"{method!r}")
+        max_rate = _check_rate("max_rate", max_rate, positive=True)
+        dt = _sample_period(problem, "max_rate")
+        max_mutation = _check_K(max_rate * dt, problem, "max_rate",
+                                f" = max_rate * sample period = {max_rate:g} N/s * {dt:g} s")
+    return w, w_rate, max_mutation, max_rate
+
+
+def _stated(res: Allocation, problem: AllocationProblem, method: str, w: float, w_rate,
+            max_mutation, max_rate) -> Allocation:
+    """``res`` with the sample period and the per-sample values and rates it was solved
+    with."""
+    dt = problem.sample_period
+    changes = {"sample_period": dt}
+    if method in ("penalty", "family"):
+        changes["w_rate"] = w_rate if w_rate is not None else (None if dt is None else w * dt)
+    if method == "constrained":
+        changes["max_mutation"] = max_mutation
+        changes["max_rate"] = (max_rate if max_rate is not None else
+                               None if dt is None else max_mutation / dt)
+    return dataclasses.replace(res, **changes)
 
 
 def _check_seed(seed) -> int:
@@ -193,10 +277,11 @@ def _to_gap(problem, method, horizon, w, solver, settings, gap) -> Allocation:
     return solve_to_gap(problem, w, float(gap), settings)
 
 
-def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 0.0,
-             horizon: str = "step", max_mutation: float | None = None, solver: str | None = None,
-             optimizer: str = "exact", seed: int | None = None, pso_options=None,
-             settings: Settings | None = None, progress: bool | None = None,
+def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float | None = None,
+             w_rate: float | None = None, horizon: str = "step",
+             max_mutation: float | None = None, max_rate: float | None = None,
+             solver: str | None = None, optimizer: str = "exact", seed: int | None = None,
+             pso_options=None, settings: Settings | None = None, progress: bool | None = None,
              gap: float | None = None, **family) -> Allocation:
     """Allocate leg forces along a trajectory.
 
@@ -211,14 +296,22 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
 "family"}
         ``"mp"`` and ``"moore_penrose"`` are other names of ``"least_norm"``.
     w : float
-        Penalty coefficient (``penalty``, ``family``), ``0 <= w <=`` :data:`W_MAX`.
+        Penalty coefficient per sample (``penalty``, ``family``), ``0 <= w <=``
+        :data:`W_MAX` (default 0).
+    w_rate : float [N per N/s]
+        The penalty coefficient per second instead of ``w`` (not both): ``w = w_rate / dt``
+        with ``dt = problem.sample_period``, so that ``w U_t = w_rate U_t / dt`` weighs the
+        mutation rate [N/s]. Needs a sample period.
     horizon : {"step", "trajectory"}
         For ``penalty``: greedy sample by sample, or the whole trajectory. ``"trajectory"``
         is refused for the per-sample methods ``least_norm`` and ``minmax``; ``constrained``
         and ``family`` always cover the whole trajectory.
     max_mutation : float [N]
-        ``K`` for ``constrained`` (``> 0``, at most :data:`K_MAX_SCALE` times the force
-        scale); a per-leg bound for any method is ``AllocationProblem(max_mutation=...)``.
+        ``K`` per sample for ``constrained`` (``> 0``, at most :data:`K_MAX_SCALE` times the
+        force scale); a per-leg bound for any method is ``AllocationProblem(max_mutation=...)``.
+    max_rate : float [N/s]
+        ``K`` per second instead of ``max_mutation`` (not both): ``K = max_rate * dt`` with
+        ``dt = problem.sample_period``. Needs a sample period.
     solver : str, optional
         ``least_norm``: ``"svd"`` (default without limits; closed form) or a QP solver of
         :func:`~allocator.family_solve.family_solvers` (default ``"osqp"`` with limits);
@@ -251,12 +344,14 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
     Returns
     -------
     Allocation
+        With the problem's ``sample_period`` and, where they apply, ``w`` and ``w_rate``, or
+        ``max_mutation`` and ``max_rate`` (a rate is ``None`` without a sample period).
 
     Raises
     ------
     InvalidProblemError
-        An argument is invalid or does not apply to the method; its name is the error's
-        ``argument``.
+        An argument is invalid or does not apply to the method, a rate is given with its
+        per-sample value or without a sample period; its name is the error's ``argument``.
     InfeasibleError
         No forces satisfy the dynamics and the limits (the message names the first
         infeasible sample, counted from 1, when the bounds alone fail).
@@ -272,12 +367,27 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         raise InvalidProblemError("horizon", f"must be 'step' or 'trajectory', got {horizon!r}")
     if optimizer not in ("exact", "pso"):
         raise InvalidProblemError("optimizer", f"must be 'exact' or 'pso', got {optimizer!r}")
-    w = _check_w(w)
+    w, w_rate, max_mutation, max_rate = _from_rates(problem, method, w, w_rate, max_mutation,
+                                                    max_rate)
+    w = _check_w(0.0 if w is None else w)
     _check_applicable(method, w, horizon, max_mutation, solver, optimizer, seed, pso_options,
                       settings, family)
     if gap is not None and optimizer == "pso":
         raise InvalidProblemError("gap", "applies to the exact trajectory solve, not "
                                   "optimizer='pso'")
+    if method == "constrained" and max_rate is None:
+        if max_mutation is None:
+            raise InvalidProblemError("max_mutation", "method='constrained' needs K > 0 "
+                                      "(max_mutation per sample, or max_rate per second)")
+        max_mutation = _check_K(max_mutation, problem)
+    res = _dispatch(problem, method, w, horizon, max_mutation, solver, optimizer, seed,
+                    pso_options, settings, progress, gap, family)
+    return _stated(res, problem, method, w, w_rate, max_mutation, max_rate)
+
+
+def _dispatch(problem, method, w, horizon, max_mutation, solver, optimizer, seed, pso_options,
+              settings, progress, gap, family) -> Allocation:
+    """The solve of :func:`allocate` with its arguments checked."""
     if optimizer == "pso":
         from .pso import pso_penalty_step
 
@@ -296,8 +406,6 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float = 
         return _trajectory(problem, "penalty", _trajectory_solver(solver), settings, progress,
                            w=w)
     if method == "constrained":
-        if max_mutation is None:
-            raise InvalidProblemError("max_mutation", "method='constrained' needs K > 0")
         return _trajectory(problem, "constrained", _trajectory_solver(solver), settings,
-                           progress, max_mutation=_check_K(max_mutation, problem))
+                           progress, max_mutation=max_mutation)
     return _family().solve_family(problem, w=w, solver=solver, settings=settings, **family)

@@ -7,6 +7,9 @@ The allocator knows nothing of the mechanism: it takes stacked arrays
 * ``b``: ``(T, 6)`` [N, N·m] -- the wrench the legs must supply,
 
 and looks for forces ``tau``: ``(T, n)`` [N] with ``J_t tau_t = b_t`` for every sample.
+An optional sample period ``dt`` [s] lets the mutation and the penalty weight be given and
+reported per second as well as per sample (docs/conventions.md, "Per-sample values and
+rates").
 """
 
 from __future__ import annotations
@@ -18,7 +21,12 @@ import numpy as np
 
 from .errors import InfeasibleError, InvalidProblemError
 
-__all__ = ["AllocationProblem", "least_norm_solution", "null_space_split"]
+__all__ = ["AllocationProblem", "least_norm_solution", "null_space_split",
+           "uniform_sample_period", "PERIOD_RTOL"]
+
+PERIOD_RTOL = 1e-6
+"""Largest relative deviation of a sample spacing from the period for times to count as
+uniformly sampled."""
 
 
 def _real(name: str, value) -> np.ndarray:
@@ -63,6 +71,60 @@ def _leg_vector(name: str, value, T: int, n: int, allow_inf: bool) -> np.ndarray
     if arr.shape != (T, n):
         raise InvalidProblemError(name, f"expected scalar, ({n},) or ({T}, {n}), got {arr.shape}")
     return np.ascontiguousarray(arr)
+
+
+def _spacing_report(t: np.ndarray, dt: float) -> str:
+    """Where the spacing of ``t`` departs most from ``dt``, for messages."""
+    d = np.diff(t)
+    k = int(np.argmax(np.abs(d - dt)))
+    return (f"the spacing ranges from {d.min():.10g} s to {d.max():.10g} s (sample {k + 2} "
+            f"is {d[k]:.10g} s after sample {k + 1})")
+
+
+def uniform_sample_period(t, rtol: float = PERIOD_RTOL) -> float:
+    """The sample period [s] of uniformly spaced times ``t``: ``(t[-1] - t[0]) / (T - 1)``.
+
+    Parameters
+    ----------
+    t : (T,) [s], ``T >= 2``
+    rtol : float
+        Largest relative deviation of a spacing ``t[k+1] - t[k]`` from the period.
+
+    Raises
+    ------
+    InvalidProblemError
+        (argument ``t``) Fewer than two samples, times that are not finite or not increasing,
+        or a spacing further than ``rtol`` from the period; the message gives the range of
+        the spacing and the sample where it departs most.
+    """
+    t = _as_finite("t", t, "(T,)", 1)
+    if t.shape[0] < 2:
+        raise InvalidProblemError("t", f"a sample period needs at least 2 samples, got "
+                                  f"{t.shape[0]}")
+    dt = float(t[-1] - t[0]) / (t.shape[0] - 1)
+    if not dt > 0 or (np.diff(t) <= 0).any():
+        raise InvalidProblemError("t", "the times are not increasing")
+    if np.abs(np.diff(t) - dt).max() > rtol * dt:
+        raise InvalidProblemError("t", f"not uniformly sampled: {_spacing_report(t, dt)}; "
+                                  f"a sample period needs every spacing within {rtol:g} of "
+                                  f"the mean {dt:.10g} s")
+    return dt
+
+
+def _check_period(value, t: np.ndarray | None) -> float | None:
+    """``sample_period`` as a float (``None`` stays ``None``), checked against ``t``."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise InvalidProblemError("sample_period", f"must be a number [s], got {value!r}")
+    dt = float(value)
+    if not (np.isfinite(dt) and dt > 0):
+        raise InvalidProblemError("sample_period", f"must be finite and > 0 [s], got {dt}")
+    if t is not None and t.shape[0] > 1:
+        if np.abs(np.diff(t) - dt).max() > PERIOD_RTOL * dt:
+            raise InvalidProblemError("sample_period", f"{dt:.10g} s disagrees with the times "
+                                      f"t: {_spacing_report(t, dt)}")
+    return dt
 
 
 def _check_rank(J: np.ndarray, rank_tol: float = 1e-10) -> None:
@@ -148,6 +210,11 @@ class AllocationProblem:
         Per-leg mutation bound ``|tau_tk - tau_(t-1)k| <= max_mutation_k`` for ``t >= 1``.
     t : (T,) [s], optional
         Sample times (only carried along, for output files).
+    sample_period : float [s], optional
+        Time between samples, ``None`` when unknown. It converts rates to per-sample values
+        (``allocate(..., w_rate=..., max_rate=...)``) and the results' mutations to N/s. With
+        ``t`` given, every spacing of ``t`` must be within :data:`PERIOD_RTOL` of it
+        (:func:`uniform_sample_period` gives the period of uniform times).
 
     Notes
     -----
@@ -166,6 +233,7 @@ class AllocationProblem:
     upper: np.ndarray | None = None
     max_mutation: np.ndarray | None = None
     t: np.ndarray | None = None
+    sample_period: float | None = None
     _meta: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
@@ -200,6 +268,7 @@ class AllocationProblem:
         object.__setattr__(self, "upper", upper)
         object.__setattr__(self, "max_mutation", mm)
         object.__setattr__(self, "t", tt)
+        object.__setattr__(self, "sample_period", _check_period(self.sample_period, tt))
 
     # ------------------------------------------------------------------ sizes
     @property

@@ -158,6 +158,20 @@ class Allocation:
     trajectory : TrajectoryReport or None
         The two stages of a whole-trajectory solve (``penalty`` or ``constrained`` with
         horizon ``trajectory``).
+    sample_period : float or None [s]
+        The problem's ``sample_period`` (``None`` when unknown).
+    w_rate : float or None [N per N/s, i.e. s]
+        The penalty weight per second, ``w * sample_period`` (``penalty``, ``family``;
+        ``None`` without a sample period): ``V_t = H_t + w_rate U_t / sample_period``.
+    max_mutation : float or None [N]
+        ``K`` per sample of ``constrained`` (``U_t <= K``).
+    max_rate : float or None [N/s]
+        ``K / sample_period`` (``constrained``; ``None`` without a sample period).
+
+    Notes
+    -----
+    ``w`` and ``max_mutation`` are what the solvers used, whether the call gave them or their
+    rates (docs/conventions.md, "Per-sample values and rates").
     """
 
     forces: np.ndarray
@@ -172,6 +186,10 @@ class Allocation:
     build_time: float = 0.0
     info: dict = field(default_factory=dict)
     trajectory: TrajectoryReport | None = None
+    sample_period: float | None = None
+    w_rate: float | None = None
+    max_mutation: float | None = None
+    max_rate: float | None = None
 
     # ---- per-sample figures (docs/conventions.md)
     @property
@@ -204,6 +222,12 @@ class Allocation:
         return float(self.V_t().max())
 
     @property
+    def mutation_rate(self) -> float | None:
+        """``U / sample_period`` [N/s]: the largest rate of change of a leg force between
+        samples (``None`` without a sample period)."""
+        return None if self.sample_period is None else self.U / self.sample_period
+
+    @property
     def gap(self) -> float | None:
         """Relative optimality gap, or ``None`` for heuristics."""
         return None if self.certificate is None else self.certificate.gap
@@ -226,12 +250,22 @@ class Allocation:
     def summary(self) -> str:
         """One-screen text summary."""
         gap = "n/a" if self.gap is None else f"{self.gap:.2e}"
-        return (
-            f"method   {self.method} (horizon {self.horizon}, w = {self.w:g})\n"
-            f"solver   {self.solver}  status {self.status.value}\n"
-            f"H        {self.H:.4f} N\n"
-            f"U        {self.U:.4f} N\n"
-            f"V        {self.V:.4f} N\n"
-            f"gap      {gap}\n"
-            f"time     solve {self.solve_time:.4f} s, build {self.build_time:.4f} s"
-        )
+        dt = self.sample_period
+        at = "" if dt is None else f" (sample period {dt:.6g} s)"
+        lines = [f"method   {self.method} (horizon {self.horizon}, w = {self.w:g})"]
+        if self.w_rate is not None:
+            lines.append(f"w        {self.w:.6g} per sample = w_rate {self.w_rate:.6g} N per "
+                         f"N/s{at}")
+        if self.max_mutation is not None:
+            rate = "" if self.max_rate is None else f" = max_rate {self.max_rate:.6g} N/s"
+            lines.append(f"K        {self.max_mutation:.6g} N per sample{rate}{at}")
+        rate = "" if dt is None else f" per sample = {self.mutation_rate:.4f} N/s"
+        lines += [
+            f"solver   {self.solver}  status {self.status.value}",
+            f"H        {self.H:.4f} N",
+            f"U        {self.U:.4f} N{rate}",
+            f"V        {self.V:.4f} N",
+            f"gap      {gap}",
+            f"time     solve {self.solve_time:.4f} s, build {self.build_time:.4f} s",
+        ]
+        return "\n".join(lines)

@@ -6,17 +6,19 @@ import sys
 
 import numpy as np
 
-from allocator import allocate
+from allocator import InvalidProblemError, allocate
 from dynamics.trajectory import write_csv_atomic
 
 from .common import (
     METHOD_CHOICES,
     add_allocation_arguments,
     add_model_arguments,
+    add_rate_arguments,
     allocation_kwargs,
     announce_compilation,
     build_problem,
     check_output_file,
+    rate_usage,
     uses_banded_ipm,
 )
 
@@ -25,7 +27,8 @@ def add_parser(sub):
     p = sub.add_parser("allocate", help="allocate leg forces along a trajectory")
     add_model_arguments(p)
     p.add_argument("--method", required=True, choices=METHOD_CHOICES)
-    add_allocation_arguments(p, "penalty coefficient (penalty; default 0)")
+    add_allocation_arguments(p, "penalty coefficient per sample (penalty; default 0)")
+    add_rate_arguments(p)
     p.add_argument("--lower", help="lower force bound [N], scalar or per leg (comma-separated; "
                    "may be negative: --lower -3000)")
     p.add_argument("--upper", help="upper force bound [N], scalar or per leg")
@@ -42,7 +45,10 @@ def run(args) -> int:
     if uses_banded_ipm(args.method, kw):
         announce_compilation()
     problem, dyn, times = build_problem(args, args.lower, args.upper, args.leg_max_mutation)
-    res = allocate(problem, args.method, **kw)  # progress bars on a usable terminal
+    try:
+        res = allocate(problem, args.method, **kw)  # progress bars on a usable terminal
+    except InvalidProblemError as err:
+        raise rate_usage(err) from err
     data = np.column_stack([problem.t, res.forces])
     write_csv_atomic(args.out, ["t", *dyn.labels], data)
     if not args.quiet:

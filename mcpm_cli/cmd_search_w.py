@@ -3,7 +3,9 @@
 Scans ``w = 0, Δw, 2Δw, ...`` up to ``--w-max`` with the step-horizon penalty allocation
 (exact LP or PSO) and reports the first ``w`` whose trajectory mutation ``U`` is at most
 ``--max-mutation K``, with its peak force ``H``, beside the exact mutation-constrained
-optimum (``min H`` s.t. ``U_t <= K``, one solve).
+optimum (``min H`` s.t. ``U_t <= K``, one solve). ``--max-rate R`` gives the limit per second
+instead, ``K = R dt`` with the trajectory's sample period ``dt``; the grid of ``w`` stays per
+sample, and the output gives ``w`` and ``U`` per second as well where ``dt`` is known.
 """
 
 from __future__ import annotations
@@ -29,23 +31,30 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description=__doc__.splitlines()[0],
     )
     add_model_arguments(p)
-    p.add_argument(
+    limit = p.add_mutually_exclusive_group(required=True)
+    limit.add_argument(
         "--max-mutation",
         type=number(0.0, strict=True),
-        required=True,
         metavar="K",
-        help="largest tolerable force mutation K [N]",
+        help="largest tolerable force mutation K [N per sample]",
+    )
+    limit.add_argument(
+        "--max-rate",
+        type=number(0.0, strict=True),
+        metavar="R",
+        help="largest tolerable rate of change of a leg force [N/s], instead of "
+        "--max-mutation: K = R * dt with the trajectory's sample period dt",
     )
     p.add_argument(
         "--dw",
         type=number(0.0, strict=True),
         default=1.0,
         metavar="D",
-        help="grid step of w (default 1, as in the paper)",
+        help="grid step of w per sample (default 1, as in the paper)",
     )
     p.add_argument(
         "--w-max", type=number(0.0, high=W_MAX), default=1000.0, metavar="W",
-        help="largest w tried (default 1000)"
+        help="largest w per sample tried (default 1000)"
     )
     p.add_argument(
         "--optimizer",
@@ -73,10 +82,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--seed applies to --optimizer pso")
     seed = 0 if args.seed is None else args.seed
     problem = build_problem(args)[0]  # (problem, dynamics, times)
+    dt = problem.sample_period  # known whenever --max-rate is given (build_problem checks)
+    K = args.max_mutation if args.max_rate is None else args.max_rate * dt
     try:
         res = search_penalty_weight(
             problem,
-            args.max_mutation,
+            K,
             dw=args.dw,
             w_max=args.w_max,
             optimizer=args.optimizer,
@@ -92,8 +103,28 @@ def run(args: argparse.Namespace) -> int:
             seed=seed if args.optimizer == "pso" else None,
             samples=problem.n_samples,
             legs=problem.n_forces,
+            **_rates(res, dt, args.max_rate),
         )
         print(json.dumps(out, indent=2))
     else:
         print(res.summary())
+        if dt is not None:
+            r = _rates(res, dt, args.max_rate)
+            print(f"per second         sample period {dt:.6g} s: K = {r['max_rate']:.6g} N/s,"
+                  f" w = {r['w_rate']:.6g} N per N/s, U = {r['U_rate']:.4f} N/s")
     return 0
+
+
+def _rates(res, dt: float | None, max_rate: float | None) -> dict:
+    """The search's limit, chosen ``w`` and mutations per second (``None`` without a sample
+    period): ``max_rate = K / dt``, ``w_rate = w dt``, ``U_rate = U / dt``."""
+    if dt is None:
+        return dict(sample_period=None, max_rate=None, w_rate=None, U_rate=None,
+                    U_constrained_rate=None)
+    return dict(
+        sample_period=dt,
+        max_rate=res.max_mutation / dt if max_rate is None else max_rate,
+        w_rate=res.w * dt,
+        U_rate=res.U / dt,
+        U_constrained_rate=None if res.U_constrained is None else res.U_constrained / dt,
+    )

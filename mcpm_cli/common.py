@@ -22,7 +22,8 @@ from dynamics import (
     read_trajectory_csv,
 )
 
-__all__ = ["add_model_arguments", "add_allocation_arguments", "allocation_kwargs",
+__all__ = ["add_model_arguments", "add_allocation_arguments", "add_rate_arguments",
+           "allocation_kwargs", "rate_usage", "sample_period",
            "build_model", "build_problem", "UsageError", "exit_code", "error", "leg_array",
            "number", "count", "check_output_file", "check_output_dir"]
 
@@ -97,7 +98,7 @@ def add_allocation_arguments(group, w_help: str) -> None:
                        help="exact (default) or the paper's PSO (penalty, step horizon)")
     group.add_argument("--seed", type=count(0), default=None, help="PSO seed (default 0)")
     group.add_argument("--max-mutation", type=number(0.0, strict=True), default=None,
-                       metavar="K", help="K [N] (constrained)")
+                       metavar="K", help="K [N per sample] (constrained)")
     group.add_argument("--solver", default=None, help="backend (step: daqp|highs|clarabel; "
                        "trajectory: ipm|clarabel|highs|linprog; mp with limits: a QP solver)")
     group.add_argument("--gap", type=number(0.0, strict=True), default=None, metavar="G",
@@ -105,24 +106,63 @@ def add_allocation_arguments(group, w_help: str) -> None:
                        "1e-7) from coarse relaxations; for long trajectories, stage 1 only")
 
 
+def add_rate_arguments(group) -> None:
+    """``--w-rate`` and ``--max-rate``: ``--w`` and ``--max-mutation`` per second
+    (docs/conventions.md, "Per-sample values and rates"); both default to ``None``."""
+    group.add_argument("--w-rate", type=number(0.0), default=None, metavar="R",
+                       help="penalty coefficient per second [N per N/s] instead of --w "
+                       "(penalty): w = R / dt with the trajectory's sample period dt")
+    group.add_argument("--max-rate", type=number(0.0, strict=True), default=None,
+                       metavar="R", help="mutation bound per second [N/s] instead of "
+                       "--max-mutation (constrained): K = R * dt")
+
+
+_RATE_OPTIONS = {"w_rate": "--w-rate", "max_rate": "--max-rate"}
+
+
+def _rates_given(args) -> list[str]:
+    """The rate options given (``--w-rate``, ``--max-rate``)."""
+    return [flag for name, flag in _RATE_OPTIONS.items() if getattr(args, name, None) is not None]
+
+
+def rate_usage(err: InvalidProblemError) -> Exception:
+    """An :class:`InvalidProblemError` of :func:`allocator.allocate` about a rate argument as
+    a :class:`UsageError` naming the option (any other error is returned unchanged)."""
+    flag = _RATE_OPTIONS.get(getattr(err, "argument", None))
+    if flag is None:
+        return err
+    return UsageError(f"{flag}: {str(err).split(': ', 1)[-1]}")
+
+
 def allocation_kwargs(args, method: str, w_default: float = 0.0) -> dict:
     """Keyword arguments of :func:`allocator.allocate` from the allocation options.
+
+    A rate option (``--w-rate``, ``--max-rate``, where the command has them) is passed as
+    ``w_rate`` or ``max_rate``.
 
     Raises
     ------
     UsageError
-        An option given to a method it does not apply to (none is silently ignored), or a
-        missing ``--max-mutation`` for the constrained form.
+        An option given to a method it does not apply to (none is silently ignored), a
+        per-sample value given with its rate, or a missing ``--max-mutation`` (or
+        ``--max-rate``) for the constrained form.
     """
     canonical = "least_norm" if method in ("mp", "least_norm") else method
     horizon = args.horizon or ("trajectory" if canonical == "constrained" else "step")
     optimizer = args.optimizer or "exact"
     _check_applicable(args, canonical, horizon, optimizer)
     kw = {"horizon": horizon if canonical == "penalty" else "step"}
+    w_rate, max_rate = getattr(args, "w_rate", None), getattr(args, "max_rate", None)
     if canonical == "penalty":
-        kw["w"] = w_default if args.w is None else args.w
+        if w_rate is not None:
+            kw["w_rate"] = w_rate
+        else:
+            kw["w"] = w_default if args.w is None else args.w
     if canonical == "constrained":
-        kw["max_mutation"] = args.max_mutation
+        if max_rate is not None:
+            kw["max_rate"] = max_rate
+        else:
+            kw["max_mutation"] = args.max_mutation
     if optimizer == "pso":
         kw.update(optimizer="pso", seed=0 if args.seed is None else args.seed)
     if args.solver is not None:
@@ -132,7 +172,23 @@ def allocation_kwargs(args, method: str, w_default: float = 0.0) -> dict:
     return kw
 
 
+def _check_rates(args, method: str) -> None:
+    """The rate options: not with their per-sample values, only where they apply."""
+    w_rate, max_rate = getattr(args, "w_rate", None), getattr(args, "max_rate", None)
+    if w_rate is not None and args.w is not None:
+        raise UsageError("--w and --w-rate exclude each other: give the penalty coefficient "
+                         "per sample (--w) or per second (--w-rate)")
+    if w_rate is not None and method != "penalty":
+        raise UsageError(f"--w-rate applies to --method penalty, not {method}")
+    if max_rate is not None and args.max_mutation is not None:
+        raise UsageError("--max-mutation and --max-rate exclude each other: give K per "
+                         "sample (--max-mutation) or per second (--max-rate)")
+    if max_rate is not None and method != "constrained":
+        raise UsageError(f"--max-rate applies to --method constrained, not {method}")
+
+
 def _check_applicable(args, method: str, horizon: str, optimizer: str) -> None:
+    _check_rates(args, method)
     if args.w is not None and method != "penalty":
         raise UsageError(f"--w applies to --method penalty, not {method}")
     if args.horizon is not None and method != "penalty" and not (
@@ -142,8 +198,10 @@ def _check_applicable(args, method: str, horizon: str, optimizer: str) -> None:
     if args.max_mutation is not None and method != "constrained":
         raise UsageError(f"--max-mutation applies to --method constrained, not {method} (a "
                          f"per-leg bound for any method is --leg-max-mutation)")
-    if method == "constrained" and args.max_mutation is None:
-        raise UsageError("--method constrained needs --max-mutation K")
+    if method == "constrained" and args.max_mutation is None and \
+            getattr(args, "max_rate", None) is None:
+        raise UsageError("--method constrained needs --max-mutation K" + (
+            " (per sample) or --max-rate R (per second)" if hasattr(args, "max_rate") else ""))
     if optimizer == "pso" and (method != "penalty" or horizon != "step"):
         raise UsageError("--optimizer pso needs --method penalty --horizon step")
     if args.seed is not None and optimizer != "pso":
@@ -181,17 +239,45 @@ def build_model(args):
     return load_config(getattr(args, "config", None), layout)
 
 
+def sample_period(t, path: str | None, rates: list[str]) -> float | None:
+    """The sample period [s] of the trajectory times ``t``, ``None`` when they are not
+    uniformly spaced (or fewer than two).
+
+    Raises
+    ------
+    UsageError
+        When ``rates`` (the rate options given) need a period and ``t`` has none; the message
+        says where the spacing varies.
+    """
+    from allocator.problem import uniform_sample_period
+
+    try:
+        return uniform_sample_period(t)
+    except InvalidProblemError as err:
+        if not rates:
+            return None
+        source = f"trajectory {path}" if path else "the trajectory"
+        why = str(err).split(": ", 1)[-1]
+        raise UsageError(f"{' and '.join(rates)} need{'s' if len(rates) == 1 else ''} a "
+                         f"uniformly sampled trajectory to convert a rate with its sample "
+                         f"period; {source}: {why} (resample it: mcpm trajectory --from FILE "
+                         f"--samples N)") from err
+
+
 def build_problem(args, lower=None, upper=None, max_mutation=None):
     """Model, trajectory and dynamics from the arguments -> ``(problem, dynamics, times)``.
 
     ``lower``, ``upper`` and ``max_mutation`` may be the text of a per-leg option (a scalar
     or one comma-separated value per leg, see :func:`leg_array`), checked against the
-    model's leg count.
+    model's leg count. The problem has the trajectory's sample period when its times are
+    uniformly spaced (:func:`sample_period`; a rate option on other times is a
+    :class:`UsageError`).
     """
     t0 = time.perf_counter()
     model = build_model(args)
     path = getattr(args, "trajectory", None)
     traj = read_trajectory_csv(path) if path else paper_trajectory()
+    period = sample_period(traj.t, path, _rates_given(args))
     t1 = time.perf_counter()
     dyn = inverse_dynamics(model, traj)
     t2 = time.perf_counter()
@@ -200,7 +286,7 @@ def build_problem(args, lower=None, upper=None, max_mutation=None):
                                 upper=leg_array(upper, n, "upper"),
                                 max_mutation=leg_array(max_mutation, n, "leg-max-mutation",
                                                        positive=True),
-                                t=traj.t)
+                                t=traj.t, sample_period=period)
     return problem, dyn, {"load": t1 - t0, "dynamics": t2 - t1}
 
 
