@@ -271,7 +271,7 @@ def _next_stride(stride: int, reached: float, target: float) -> int:
     """The stride to try after ``stride`` certified only ``reached`` (> ``target``).
 
     The certified gap shrinks at least in proportion to the stride (its shift sums the
-    mutation bound over an interval; measured faster still, ``docs/methods.md``), so
+    mutation bound over an interval; often faster still, ``docs/methods.md``), so
     ``stride target / reached`` with a margin of 0.85 should meet the target in one more
     solve; halving where the gap says nothing (no certificate).
     """
@@ -281,4 +281,4 @@ def _next_stride(stride: int, reached: float, target: float) -> int:
     return max(1, min(stride - 1, guess))
 
 
-_STRIDE_MARGIN = 0.85
+_STRIDE_MARGIN = 0.85  # the gap is not linear in the stride: aim 15 % below the estimate

@@ -11,14 +11,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Settings", "KERNELS", "TRAJECTORY_SOLVERS"]
+from .ipm_options import KERNELS, IPMOptions
+
+__all__ = ["Settings", "KERNELS", "TRAJECTORY_SOLVERS", "IPMOptions"]
 
 TRAJECTORY_SOLVERS = ("ipm", "clarabel", "highs", "linprog")
 """Backends of the trajectory horizon: the banded IPM and the general LP backends."""
 
-KERNELS = ("auto", "numba", "numpy")
-"""Linear-algebra kernels of the banded IPM: ``"auto"`` (numba when installed, else numpy),
-``"numba"`` (compiled; an error if numba is missing) or ``"numpy"`` (numpy and banded LAPACK)."""
+_STAGE1_GAP_SHARE = 0.5
+"""Stage 1 stops at this share of ``gap_tol``: the final certificate is that of stage 2's
+forces, whose ``V`` may exceed stage 1's by the cap's width and the IPM's residual."""
 
 
 @dataclass(frozen=True)
@@ -76,9 +78,8 @@ class Settings:
     ipm_stage2_delta: float = 1e-8
     """Dual regularisation of stage 2 of the penalty form from ``stage2_primal_samples``
     samples on, when no other is asked for. Its dual residual is measured relative to ``M``
-    while the mean-V columns cost ``1 / T``; with ``ipm_delta`` the rounding of the normal
-    equations (``D`` up to ``1 / delta``) lets that residual grow to 4e-4 at T = 30,000 and
-    stall the IPM (``docs/banded_ipm.md``)."""
+    while the mean-V columns cost ``1 / T``; a weaker regularisation lets the rounding of the
+    normal equations (``D`` up to ``1 / delta``) spoil that residual (``docs/banded_ipm.md``)."""
     ipm_retry_deltas: tuple[float | None, ...] = (None, 1e-8, 1e-12)
     """Dual regularisations tried in turn until stage 1 is certified (``None``: ``ipm_delta``)."""
     ipm_correctors: int = 2
@@ -96,16 +97,13 @@ class Settings:
     """Refinement steps of every stage-1 direction (stage 1 carries the certificate)."""
     ipm_stage2_refine: int | None = None
     """Refinement steps of every stage-2 direction (and of its continuation with ``S`` fixed);
-    ``None``: the IPM's default (see ``ipm_refine_all_rows``). Stage 2's certificate is the
-    complementarity of its last iterate, and more accurate directions may let ``mu`` fall
-    further before rounding stops it; measured on 2 x 2 at T = 30,000 they do not reliably
-    (8 steps: a stage-2 gap of 1.5e-2 against 9.7e-7 with ``None``; ``docs/performance.md``)."""
+    ``None``: the IPM's default (see ``ipm_refine_all_rows``)."""
     ipm_purify_ratios: tuple[float, ...] = (1e-2, 1e-4)
     """Stage 2's certificate also tries the multipliers kept only on the rows the iterate calls
     active (multiplier above this ratio times the slack) and projected there to dual
     feasibility, one projection per ratio, in order, until one certifies ``gap_tol``; the best
     is kept. It removes the complementarity of the inactive rows, which at a centred iterate
-    is most of the gap (``docs/methods.md``, "Purified multipliers"). ``()`` turns it off."""
+    is most of the gap (``docs/banded_ipm.md``). ``()`` turns it off."""
     ipm_certified_stop: bool = True
     """Stop each trajectory stage's IPM as soon as its certified gap (a valid dual bound from
     the iterate's multipliers against its forces) is within ``gap_tol`` (stage 1: half of it,
@@ -119,10 +117,16 @@ class Settings:
     every iteration (the whole-trajectory stages stop as soon as their certified gap holds)."""
     ipm_fixed_global_iter: int = 20
     """Iteration limit of stage 2's continuation with ``S`` fixed at its value, run when the
-    weighted stage 2's certificate misses ``gap_tol`` (``fix_global`` of
-    :func:`allocator.backends.banded_ipm.solve_staged`)."""
+    weighted stage 2's certificate misses ``gap_tol`` (``IPMOptions.fix_global``)."""
+    ipm_fixed_global_patience: int = 8
+    """Iterations without a better certificate that end the continuation with ``S`` fixed."""
     ipm_penalty_raises: int = 2
-    """Re-solves, each with a 100x penalty, when an exact-penalty slack does not vanish."""
+    """Re-solves, each with ``ipm_penalty_raise_factor`` times the penalty, when an
+    exact-penalty slack does not vanish (the soft-cap stage 2)."""
+    ipm_penalty_raise_factor: float = 100.0
+    """Factor by which an exact penalty is raised for its re-solve."""
+    ipm_penalty_slack_tol: float = 1e-9
+    """An exact-penalty slack at most this, relative to ``max(cap, 1)``, counts as vanished."""
     kernels: str = "auto"
     """Linear algebra of leg-structured LPs; one of :data:`KERNELS`."""
     blas_min_block: int = 160
@@ -140,7 +144,7 @@ class Settings:
     def __post_init__(self):
         positive = ("gap_tol", "stage2_tolerance", "stage2_penalty", "ipm_tol", "ipm_dual_tol",
                     "ipm_delta", "ipm_stage2_delta", "lp_tol", "parallel_memory_fraction",
-                    "ipm_certify_below")
+                    "ipm_certify_below", "ipm_penalty_slack_tol")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0):
@@ -151,7 +155,8 @@ class Settings:
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"Settings.{name} must be an integer >= 1, got {v!r}")
         for name in ("ipm_correctors", "ipm_stage1_refine", "ipm_penalty_raises",
-                     "ipm_certify_extra", "ipm_fixed_global_iter"):
+                     "ipm_certify_extra", "ipm_fixed_global_iter",
+                     "ipm_fixed_global_patience"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"Settings.{name} must be an integer >= 0, got {v!r}")
@@ -162,6 +167,10 @@ class Settings:
         if not 0 < self.ipm_step_fraction < 1:
             raise ValueError(f"Settings.ipm_step_fraction must be in (0, 1), got "
                              f"{self.ipm_step_fraction!r}")
+        if not (isinstance(self.ipm_penalty_raise_factor, int | float)
+                and self.ipm_penalty_raise_factor > 1):
+            raise ValueError(f"Settings.ipm_penalty_raise_factor must be a number > 1, got "
+                             f"{self.ipm_penalty_raise_factor!r}")
         if self.kernels not in KERNELS:
             raise ValueError(f"Settings.kernels must be one of {KERNELS}, got {self.kernels!r}")
         if not self.ipm_retry_deltas:
@@ -194,3 +203,70 @@ class Settings:
         mean, so it is raised only on demand (``stage2_penalty_retries``).
         """
         return self.stage2_penalty * max(1.0, n_samples / self.stage2_penalty_samples)
+
+    def ipm_options(self, n_samples: int) -> IPMOptions:
+        """Options of a plain banded-IPM solve of a ``T = n_samples`` LP (no stage policy:
+        the IPM's own stop test at ``ipm_tol``, certified final multipliers)."""
+        return IPMOptions(
+            tol=self.ipm_tol, dual_tol=self.ipm_dual_tol,
+            max_iter=self.max_iter(n_samples), delta=self.ipm_delta,
+            refine_all_rows=self.ipm_refine_all_rows, refine_floor=self.ipm_refine_floor,
+            correctors=self.ipm_correctors, step_fraction=self.ipm_step_fraction,
+            factor_reg=self.ipm_factor_reg, certify_below=self.ipm_certify_below,
+            certify_extra=self.ipm_certify_extra, purify_ratios=self.ipm_purify_ratios,
+            fixed_global_iter=self.ipm_fixed_global_iter,
+            fixed_global_patience=self.ipm_fixed_global_patience,
+            penalty_raises=self.ipm_penalty_raises,
+            penalty_raise_factor=self.ipm_penalty_raise_factor,
+            penalty_slack_tol=self.ipm_penalty_slack_tol, kernels=self.kernels,
+            blas_min_block=self.blas_min_block,
+        )
+
+    def tight_primal(self, stage: int, kind: str, n_samples: int,
+                     asked: bool | None = None) -> bool:
+        """Whether a stage runs its IPM to the primal tolerance ``tol / w``: stage 2 of the
+        penalty form only, when ``asked`` or (``asked=None``) from ``stage2_primal_samples``
+        samples on."""
+        if asked is None:
+            asked = n_samples >= self.stage2_primal_samples
+        return bool(stage == 2 and kind == "penalty" and asked)
+
+    def stage_options(self, stage: int, n_samples: int, *, kind: str = "penalty",
+                      w: float = 0.0, delta: float | None = None,
+                      tight_primal: bool | None = None) -> IPMOptions:
+        """Options of the banded IPM for stage ``stage`` (1 or 2) of a whole-trajectory solve.
+
+        Stage 1 carries the certificate: every direction is refined
+        (``ipm_stage1_refine``), its final multipliers are projected to exact dual
+        feasibility, and its certified stop is at half of ``gap_tol``. Stage 2 (the
+        tie-break, weighted form ``M S + mean V``) must also hold ``S`` at the stage-1 value,
+        so its certificate stops it only with the IPM's own test; its ``M S`` dwarfs mean
+        ``V``, so the projected and purified multipliers are certified too, and the solve goes
+        on with ``S`` fixed where the gap is measured in mean ``V`` itself. ``delta`` overrides
+        the dual regularisation (``None``: ``ipm_delta``, or ``ipm_stage2_delta`` for a long
+        penalty stage 2); ``tight_primal`` see :meth:`tight_primal`.
+        """
+        if stage not in (1, 2):
+            raise ValueError(f"stage must be 1 or 2, got {stage!r}")
+        tol = min(self.gap_tol, self.ipm_tol)
+        refine, refine_gap = None, None
+        if stage == 1:
+            refine, refine_gap = self.ipm_stage1_refine, math.inf
+        elif self.ipm_stage2_refine is not None:
+            refine, refine_gap = self.ipm_stage2_refine, math.inf
+        primal_tol = None
+        if self.tight_primal(stage, kind, n_samples, tight_primal):
+            # a residual r of a mutation row lets the forces' V exceed the LP's by w r
+            primal_tol = tol / max(1.0, w)
+            if delta is None and n_samples >= self.stage2_primal_samples:
+                delta = self.ipm_stage2_delta
+        return self.ipm_options(n_samples).replace(
+            tol=tol, primal_tol=primal_tol,
+            delta=self.ipm_delta if delta is None else delta,
+            refine=refine, refine_gap=refine_gap,
+            certify=stage == 1,
+            certificate_tol=self.gap_tol * (_STAGE1_GAP_SHARE if stage == 1 else 1.0),
+            certificate_alone=stage == 1,
+            certificate_projected=stage == 2,
+            fix_global=stage == 2,
+        )

@@ -30,8 +30,8 @@ from .problem import AllocationProblem
 from .result import Status
 from .settings import TRAJECTORY_SOLVERS, Settings
 
-__all__ = ["TRAJECTORY_SOLVERS", "TrajectoryObjective", "StageResult", "solve_stage",
-           "certified_gap"]
+__all__ = ["TRAJECTORY_SOLVERS", "TrajectoryObjective", "StageResult", "StageCertificate",
+           "solve_stage", "certified_gap"]
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ class StageResult:
         slp, sol = self._staged
         bounds = []
         if sol.lam is not None and slp.legs is not None:
-            V_t = penalty_values(self.forces, float(slp.meta.get("w") or 0.0))
+            V_t = penalty_values(self.forces, slp.form.w)
             bounds.append(trajectory_dual_bound(self._problem, slp, sol.lam, cap,
                                                 price=float(V_t.max())))
         if sol.certified:
@@ -170,40 +170,15 @@ def _solve_ipm(problem, objective, stage, settings, cap, penalty, delta, tight_p
         slp = build_constrained_trajectory(problem, objective.max_mutation, stage=stage,
                                            cap=cap, cap_penalty=penalty, stage2="weighted")
     build_time = time.perf_counter() - t0
-    tol = min(settings.gap_tol, settings.ipm_tol)
-    kw = {}
-    if stage == 1:
-        # stage 1 carries the certificate: refine every direction, for accurate multipliers
-        kw.update(refine=settings.ipm_stage1_refine, refine_gap=np.inf)
-    elif settings.ipm_stage2_refine is not None:
-        kw.update(refine=settings.ipm_stage2_refine, refine_gap=np.inf)
-    if tight_primal is None:
-        tight_primal = problem.n_samples >= settings.stage2_primal_samples
-    tight_primal = bool(stage == 2 and objective.kind == "penalty" and tight_primal)
-    if tight_primal:
-        # a residual r of a mutation row lets the forces' V exceed the LP's by w r, and
-        # stage 2 must hold V within stage2_tolerance of the stage-1 value
-        kw["primal_tol"] = tol / max(1.0, objective.w)
-        if delta is None and problem.n_samples >= settings.stage2_primal_samples:
-            # the dual residual of the mean-V columns (costs 1 / T) is held to a tolerance
-            # relative to M: a stronger regularisation keeps the normal equations accurate
-            delta = settings.ipm_stage2_delta
+    T = problem.n_samples
+    tight_primal = settings.tight_primal(stage, objective.kind, T, tight_primal)
+    options = settings.stage_options(stage, T, kind=objective.kind, w=objective.w, delta=delta,
+                                     tight_primal=tight_primal)
     # stage 2's bound only informs (the certificate is stage 1's): weak duality from the
     # multipliers suffices, without the IPM's projection to exact dual feasibility
-    check = _certificate(problem, objective, slp, stage, settings) \
+    check = StageCertificate(problem, objective, slp, stage, settings.gap_tol) \
         if settings.ipm_certified_stop else None
-    # stage 1 stops at half the gap tolerance: the final certificate is that of stage 2's
-    # forces, whose V may exceed stage 1's by the cap's width and the IPM's residual
-    sol = solve_staged(slp, settings, tol=tol, delta=delta, certify=stage == 1,
-                       callback=callback, stop=stop, certificate=check,
-                       certificate_tol=settings.gap_tol * (0.5 if stage == 1 else 1.0),
-                       # stage 2 must also hold S at the stage-1 value: the IPM's own test
-                       certificate_alone=stage == 1,
-                       # stage 2's M S dwarfs mean V, whose certificate the dual residual of
-                       # the last iterations spoils: certify the projected multipliers too
-                       certificate_projected=stage == 2,
-                       # and go on with S fixed, where the gap is measured in mean V itself
-                       fix_global=stage == 2, **kw)
+    sol = solve_staged(slp, options, certificate=check, callback=callback, stop=stop)
     common = dict(status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
                   build_time=build_time, tight_primal=tight_primal, penalty=penalty)
     if sol.status == Status.INFEASIBLE:
@@ -243,14 +218,20 @@ def certified_gap(problem: AllocationProblem, objective: TrajectoryObjective, sl
     return (V - lb) / max(abs(V), 1.0)
 
 
-def _certificate(problem, objective, slp, stage, settings):
-    """The IPM's stop test: the stage's certified gap at ``settings.gap_tol``."""
-    tol = settings.gap_tol
+@dataclass(frozen=True)
+class StageCertificate:
+    """The IPM's stop test of one stage: :func:`certified_gap` of an iterate at ``tol``
+    (a :class:`~allocator.backends.banded_ipm.Certificate`)."""
 
-    def check(y, s, lam) -> float:
-        return certified_gap(problem, objective, slp, stage, y, lam, tol)
+    problem: AllocationProblem
+    objective: TrajectoryObjective
+    slp: StagedLP
+    stage: int
+    tol: float
 
-    return check
+    def __call__(self, y: np.ndarray, s: float, lam: np.ndarray) -> float:
+        return certified_gap(self.problem, self.objective, self.slp, self.stage, y, lam,
+                             self.tol)
 
 
 def _solve_direct(problem, objective, stage, solver, settings, cap, penalty) -> StageResult:

@@ -47,6 +47,7 @@ from allocator.backends.banded_ipm import solve_staged  # noqa: E402
 from allocator.formulations.staged import build_penalty_trajectory, staged_forces  # noqa: E402
 from allocator.metrics import penalty_values  # noqa: E402
 from allocator.problem import AllocationProblem  # noqa: E402
+from allocator.settings import Settings  # noqa: E402
 from allocator.synthetic import synthetic_problem  # noqa: E402
 
 
@@ -85,7 +86,8 @@ def clarabel_solve(slp, tol: float = 1e-8):
 
 
 def ipm_solve(slp, tol: float):
-    sol = solve_staged(slp, tol=tol)
+    options = Settings().ipm_options(slp.n_samples).replace(tol=tol)
+    sol = solve_staged(slp, options)
     return {
         "time": sol.solve_time,
         "it": sol.iterations,

@@ -10,8 +10,15 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from allocator.backends import banded_ipm
-from allocator.backends.banded_ipm import solve_staged
+from allocator.backends.banded_ipm import (
+    block_cholesky,
+    compiled,
+    directions,
+    elementwise,
+    endgame,
+    operators,
+    solve_staged,
+)
 from allocator.errors import NumericalError
 from allocator.formulations.staged import (
     StagedLP,
@@ -26,6 +33,17 @@ from allocator.settings import Settings
 from allocator.synthetic import synthetic_problem as make_problem
 
 REL = 1e-7
+
+
+def opts(slp: StagedLP, settings: Settings | None = None, **changes):
+    """The IPM options of ``settings`` (default ``Settings()``) for ``slp``, with ``changes``."""
+    settings = Settings() if settings is None else settings
+    return settings.ipm_options(slp.n_samples).replace(**changes)
+
+
+def make_op(slp: StagedLP, settings: Settings | None = None):
+    """The operator a solve of ``slp`` under ``settings`` uses."""
+    return operators.make_operator(slp, opts(slp, settings))
 
 
 def clarabel_objective(slp: StagedLP) -> float:
@@ -156,7 +174,7 @@ def test_dense_operator_matches_structured():
     Fq[1:, :5] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
     slp_fq = dataclasses.replace(slp, Fq=Fq)
     for lp in (slp, slp_fq):
-        dense, legs = banded_ipm._DenseOperator(lp), banded_ipm._LegOperator(lp)
+        dense, legs = operators.DenseOperator(lp), operators.LegOperator(lp)
         y = rng.standard_normal((lp.n_samples, lp.n_vars))
         lam = rng.random(lp.e.shape)
         np.testing.assert_allclose(dense.apply(y, 0.7), legs.apply(y, 0.7), atol=1e-12)
@@ -186,7 +204,7 @@ def test_compact_blocks_are_the_force_and_mutation_rows():
     Ay = np.einsum("trp,tp->tr", G, y)
     Ay[1:] += np.einsum("trp,tp->tr", F[1:], y[:-1])
     tau = (staged_forces(problem, slp, y) - problem.least_norm) / fs  # C1 x
-    h, u = y[:, slp.meta["h_col"]], y[:, slp.meta["u_col"]]
+    h, u = y[:, slp.form.h_col], y[:, slp.form.u_col]
     np.testing.assert_allclose(Ay[:, :n], tau - h[:, None], atol=1e-12)
     np.testing.assert_allclose(Ay[:, n : 2 * n], -tau - h[:, None], atol=1e-12)
     np.testing.assert_allclose(Ay[1:, 2 * n : 3 * n], tau[1:] - tau[:-1] - u[1:, None], atol=1e-12)
@@ -203,7 +221,7 @@ def test_linear_program_matches_blocks():
     rng = np.random.default_rng(1)
     y = rng.standard_normal((slp.n_samples, slp.n_vars))
     z = np.concatenate([y.ravel(), [0.3]])
-    op = banded_ipm._DenseOperator(slp)
+    op = operators.DenseOperator(slp)
     Az = op.apply(y, 0.3).ravel()
     keep = np.flatnonzero(
         np.any(slp.G != 0, axis=2).ravel()
@@ -239,8 +257,8 @@ def test_compiled_kernels_match_dense_operator():
     Fq[1:, :5] = 0.1 * rng.standard_normal((slp.n_samples - 1, 5, slp.n_vars - m))
     cons = build_constrained_trajectory(problem, 30.0, stage=2, cap=1e4)
     for lp in (slp, dataclasses.replace(slp, Fq=Fq), cons):
-        dense = banded_ipm._DenseOperator(lp)
-        fast = banded_ipm._operator(lp, Settings(kernels="numba"))
+        dense = operators.DenseOperator(lp)
+        fast = make_op(lp, Settings(kernels="numba"))
         assert fast.kind == "numba"
         y = rng.standard_normal((lp.n_samples, lp.n_vars))
         lam = rng.random(lp.e.shape)
@@ -272,8 +290,8 @@ def test_compiled_and_numpy_kernels_reach_the_same_optimum(kind):
         slp = build_penalty_trajectory(problem, 200.0)
     else:
         slp = build_constrained_trajectory(problem, 400.0)
-    a = solve_staged(slp, Settings(kernels="numba"))
-    b = solve_staged(slp, Settings(kernels="numpy"))
+    a = solve_staged(slp, opts(slp, Settings(kernels="numba")))
+    b = solve_staged(slp, opts(slp, Settings(kernels="numpy")))
     assert a.status == b.status == Status.OPTIMAL
     assert rel(a.objective, b.objective) <= REL
     assert rel(a.objective, highs_objective(slp)) <= REL
@@ -290,19 +308,19 @@ def test_compiled_elementwise_helpers_match_numpy_twins():
     shape = (13, 9)
     w, lam, D, rc, rp, Adz = (rng.random(shape) + 0.1 for _ in range(6))
     dw, dl, q = (rng.standard_normal(shape) for _ in range(3))
-    B = banded_ipm
+    B = elementwise
     pairs = [
-        (B.step_lengths(w, dw, lam, dl), B._np_step_lengths(w, dw, lam, dl)),
-        (B.direction_rhs(D, rc, lam, rp), B._np_direction_rhs(D, rc, lam, rp)),
-        (B.direction_duals(D, Adz, q, rc, w, lam), B._np_direction_duals(D, Adz, q, rc, w, lam)),
-        (B.residual_stats(Adz, w, rp, lam), B._np_residual_stats(Adz, w, rp, lam)),
-        (B.affine_mu(w, dw, lam, dl, 0.3, 0.7), B._np_affine_mu(w, dw, lam, dl, 0.3, 0.7)),
-        (B.combined_target(w, lam, dw, dl, 0.2), B._np_combined_target(w, lam, dw, dl, 0.2)),
+        (B.step_lengths(w, dw, lam, dl), B.numpy_step_lengths(w, dw, lam, dl)),
+        (B.direction_rhs(D, rc, lam, rp), B.numpy_direction_rhs(D, rc, lam, rp)),
+        (B.direction_duals(D, Adz, q, rc, w, lam), B.numpy_direction_duals(D, Adz, q, rc, w, lam)),
+        (B.residual_stats(Adz, w, rp, lam), B.numpy_residual_stats(Adz, w, rp, lam)),
+        (B.affine_mu(w, dw, lam, dl, 0.3, 0.7), B.numpy_affine_mu(w, dw, lam, dl, 0.3, 0.7)),
+        (B.combined_target(w, lam, dw, dl, 0.2), B.numpy_combined_target(w, lam, dw, dl, 0.2)),
         (
             B.corrector_target(w, dw, lam, dl, 0.5, 0.3, rc),
-            B._np_corrector_target(w, dw, lam, dl, 0.5, 0.3, rc),
+            B.numpy_corrector_target(w, dw, lam, dl, 0.5, 0.3, rc),
         ),
-        (B.advance(w, dw, 0.4), B._np_advance(w, dw, 0.4)),
+        (B.advance(w, dw, 0.4), B.numpy_advance(w, dw, 0.4)),
     ]
     for fast, ref in pairs:
         fast, ref = (x if isinstance(x, tuple) else (x,) for x in (fast, ref))
@@ -310,23 +328,23 @@ def test_compiled_elementwise_helpers_match_numpy_twins():
             np.testing.assert_allclose(u, v, rtol=1e-13, atol=1e-15)
     bad = dw.copy()
     bad[0, 0] = np.nan
-    assert B.advance(w, bad, 0.4) is None and B._np_advance(w, bad, 0.4) is None
+    assert B.advance(w, bad, 0.4) is None and B.numpy_advance(w, bad, 0.4) is None
 
 
 def test_kernel_choice_errors(monkeypatch):
     """Asking for numba where it is missing is an error; "auto" then falls back to numpy."""
     slp = build_penalty_trajectory(make_problem(5, 8, seed=1), 10.0)
-    assert banded_ipm._operator(slp, Settings()).kind == "numba"
-    assert banded_ipm._operator(slp, Settings(kernels="numpy")).kind == "numpy"
-    monkeypatch.setattr(banded_ipm, "LegKernelOperator", None)  # as without numba installed
+    assert make_op(slp, Settings()).kind == "numba"
+    assert make_op(slp, Settings(kernels="numpy")).kind == "numpy"
+    monkeypatch.setattr(compiled, "AVAILABLE", False)  # as without numba installed
     with pytest.raises(ImportError, match="numba"):
-        banded_ipm._operator(slp, Settings(kernels="numba"))
-    assert banded_ipm._operator(slp, Settings()).kind == "numpy"
+        make_op(slp, Settings(kernels="numba"))
+    assert make_op(slp, Settings()).kind == "numpy"
 
 
 def test_block_factor_rejects_non_finite_normal_matrix():
     slp = build_penalty_trajectory(make_problem(6, 8, seed=2), 10.0)
-    op = banded_ipm._operator(slp, Settings(kernels="numba"))
+    op = make_op(slp, Settings(kernels="numba"))
     D = np.ones(slp.e.shape)
     D[3, 4] = np.nan
     with pytest.raises(NumericalError, match="not finite"):
@@ -347,12 +365,12 @@ def _block_tridiagonal(T: int, p: int, seed: int):
 def test_blas_block_cholesky_matches_compiled_one_and_solves():
     """The LAPACK/BLAS block Cholesky (large blocks) against the compiled loops and against a
     dense solve of the assembled matrix; both report a failed pivot at the same place."""
-    from allocator.backends import _ipm_kernels as K
+    K = block_cholesky
 
     T, p = 5, Settings().blas_min_block + 2
     Md, Mo, sc = _block_tridiagonal(T, p, seed=31)
     out = {}
-    for name, chol in (("loops", K._btchol), ("blas", K._btchol_blas)):
+    for name, chol in (("loops", K.btchol), ("blas", K.btchol_blas)):
         L, WT = np.full((T, p, p), np.nan), np.zeros((T, p, p))
         assert chol(Md, Mo, sc, 1e-17, L, WT) == 0
         out[name] = (L, WT)
@@ -368,39 +386,39 @@ def test_blas_block_cholesky_matches_compiled_one_and_solves():
             M[(t - 1) * p : t * p, t * p : (t + 1) * p] = Mo[t].T
     r = np.random.default_rng(1).standard_normal((T, p))
     x = np.empty((T, p))
-    K._btsolve(*out["blas"], sc, r, x)
+    K.btsolve(*out["blas"], sc, r, x)
     np.testing.assert_allclose(M @ x.ravel(), r.ravel(), atol=1e-10)
     # an indefinite block: both report the same first failing pivot (1-based, global index)
     Md_bad = Md.copy()
     Md_bad[3, 7, 7] = -1.0
     fails = [
         chol(Md_bad, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p)))
-        for chol in (K._btchol, K._btchol_blas)
+        for chol in (K.btchol, K.btchol_blas)
     ]
     assert fails[0] == fails[1] > 3 * p
     Md_nan = Md.copy()
     Md_nan[2, 5, 1] = np.nan
-    assert K._btchol_blas(Md_nan, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p))) == -1
+    assert K.btchol_blas(Md_nan, Mo, sc, 1e-17, np.empty((T, p, p)), np.zeros((T, p, p))) == -1
 
 
 def test_large_blocks_solve_to_the_linprog_optimum(monkeypatch):
     """Blocks of ``Settings.blas_min_block`` or more variables (here 48; 54 legs: p = 50) go
     through the LAPACK/BLAS factor, and the IPM reaches HiGHS's optimum of the same LP."""
-    from allocator.backends import _ipm_kernels as K
+    K = block_cholesky
 
     settings = Settings(blas_min_block=48)
     problem = make_problem(6, 54, seed=33)
     slp = build_penalty_trajectory(problem, 60.0)
     assert slp.n_vars >= settings.blas_min_block
     used = []
-    blas = K._btchol_blas
+    blas = K.btchol_blas
 
     def recording(*args):
         used.append(1)
         return blas(*args)
 
-    monkeypatch.setattr(K, "_btchol_blas", recording)
-    sol = solve_staged(slp, settings)
+    monkeypatch.setattr(K, "btchol_blas", recording)
+    sol = solve_staged(slp, opts(slp, settings))
     assert used  # the factor went through LAPACK/BLAS
     assert sol.status == Status.OPTIMAL
     lp = slp.to_linear_program()
@@ -427,13 +445,13 @@ def test_staged_lp_rejects_an_inconsistent_leg_structure():
 def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
     """Refined Newton directions satisfy the unreduced KKT equations; refinement stops (no
     further solve) as soon as they hold to the absolute floor."""
-    B = banded_ipm
+    B = directions
     problem = make_problem(30, 12, seed=21, limits=True)
     slp = build_penalty_trajectory(problem, 80.0)
     settings = Settings()
-    op = B._operator(slp, settings)
+    op = make_op(slp, settings)
     e, c, cg = slp.e, slp.c, float(slp.c_glob)
-    y, s, w, lam = B._initial_point(op, e, c, cg)
+    y, s, w, lam = B.initial_point(op, e, c, cg)
     delta = settings.ipm_delta
     D = lam / (w + delta * lam)
     fac = op.factor(D, reg=settings.ipm_factor_reg)
@@ -447,7 +465,7 @@ def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
         e3 = rc + w * dl + lam * dw
         return np.abs(e1).max(), max(np.abs(ty).max(), abs(ts)), np.abs(e3).max()
 
-    d0 = B._direction(op, D, fac, w, lam, zero_p, zero_y, 0.0, rc)
+    d0 = B.newton_direction(op, D, fac, w, lam, zero_p, zero_y, 0.0, rc)
     p0, d0err, _ = errors(d0)
     calls = []
     solve = fac.solve
@@ -457,14 +475,14 @@ def test_kkt_refinement_solves_the_unreduced_system_and_stops_at_its_floor():
         return solve(*args)
 
     fac.solve = counted
-    refined = B._kkt_refine(op, D, fac, w, lam, zero_p, zero_y, 0.0, rc, delta, d0, 3)
+    refined = B.kkt_refine(op, D, fac, w, lam, zero_p, zero_y, 0.0, rc, delta, d0, 3)
     assert len(calls) == 3  # a zero floor is never met: every step is taken
     p3, d3err, c3 = errors(refined)
     scale = np.abs(rc).max()
     assert p3 <= max(p0, 1e-13 * scale) and d3err <= max(d0err, 1e-13 * scale)
     assert c3 <= 1e-12 * scale
     calls.clear()
-    B._kkt_refine(
+    B.kkt_refine(
         op, D, fac, w, lam, zero_p, zero_y, 0.0, rc, delta, d0, 3, floors=(2.0 * p0, 2.0 * d0err)
     )
     assert not calls  # the direction already holds to the floor
@@ -503,9 +521,8 @@ def test_projected_multipliers_are_dual_feasible_to_rounding(stage2_weighted):
     from allocator.stage import certified_gap
 
     prob, obj, slp = stage2_weighted
-    sol = solve_staged(slp, Settings(), tol=1e-9, certify=False)
-    st = Settings()
-    op = banded_ipm._operator(slp, st)
+    sol = solve_staged(slp, opts(slp, tol=1e-9, certify=False))
+    op = make_op(slp)
     c, cg = np.asarray(slp.c, float), float(slp.c_glob)
     lam = sol.lam * (1 + 1e-6 * np.random.default_rng(0).standard_normal(sol.lam.shape))
 
@@ -513,7 +530,7 @@ def test_projected_multipliers_are_dual_feasible_to_rounding(stage2_weighted):
         ry, rs = op.apply_t(l)
         return max(np.abs(ry + c).max(), abs(rs + cg))
 
-    proj = banded_ipm._projected(op, lam, c, cg)
+    proj = endgame.projected(op, lam, c, cg)
     assert residual(proj) <= 1e-3 * residual(lam)
     raw = certified_gap(prob, obj, slp, 2, sol.y, lam, 1e-7)
     assert certified_gap(prob, obj, slp, 2, sol.y, proj, 1e-7) < 0.1 * raw
@@ -532,9 +549,9 @@ def test_stage2_returns_its_best_certified_iterate_among_the_converged(stage2_we
         seen.append(g)
         return g
 
-    sol = solve_staged(slp, Settings(), tol=1e-9, certify=False, certificate=check,
-                       certificate_tol=1e-16, certificate_alone=False,
-                       certificate_projected=True)
+    sol = solve_staged(slp, opts(slp, tol=1e-9, certify=False, certificate_tol=1e-16,
+                                 certificate_alone=False, certificate_projected=True),
+                       certificate=check)
     assert sol.status == Status.OPTIMAL and sol.gap <= 1e-9
     returned = certified_gap(prob, obj, slp, 2, sol.y, sol.lam, 1e-7)
     assert returned == min(seen)
@@ -550,22 +567,23 @@ def test_stage2_tries_each_purification_ratio_once_when_its_certificate_is_unmet
 
     prob, obj, slp = stage2_weighted
     calls = []
-    real = banded_ipm._purified
+    real = endgame.purified
 
     def spy(op, lam, w, c, cg, ratio, **kw):
         calls.append(ratio)
         return real(op, lam, w, c, cg, ratio, **kw)
 
-    monkeypatch.setattr(banded_ipm, "_purified", spy)
+    monkeypatch.setattr(endgame, "purified", spy)
     seen = []
 
     def check(y, s, lam):
         seen.append(certified_gap(prob, obj, slp, 2, y, lam, 1e-7))
         return seen[-1]
 
-    sol = solve_staged(slp, Settings(ipm_purify_ratios=ratios), tol=1e-9, certify=False,
-                       certificate=check, certificate_tol=1e-16, certificate_alone=False,
-                       certificate_projected=True)
+    sol = solve_staged(slp, opts(slp, Settings(ipm_purify_ratios=ratios), tol=1e-9,
+                                 certify=False, certificate_tol=1e-16, certificate_alone=False,
+                                 certificate_projected=True),
+                       certificate=check)
     assert tuple(calls) == ratios
     assert certified_gap(prob, obj, slp, 2, sol.y, sol.lam, 1e-7) == min(seen)
 
@@ -583,7 +601,8 @@ def test_a_certificate_alone_returns_its_best_certified_iterate_short_of_the_own
         asked.append(y)
         return 1e-3 if len(asked) == 1 else 1e-2
 
-    sol = solve_staged(slp, Settings(ipm_purify_ratios=()), tol=1e-12, max_iter=24,
-                       certify=False, certificate=check, certificate_tol=1e-16)
+    sol = solve_staged(slp, opts(slp, Settings(ipm_purify_ratios=()), tol=1e-12, max_iter=24,
+                                 certify=False, certificate_tol=1e-16),
+                       certificate=check)
     assert sol.status == Status.MAX_ITER and len(asked) >= 3
     np.testing.assert_array_equal(sol.y, asked[0])

@@ -51,6 +51,11 @@ def _optimum(problem, kind, stage=1, cap=None) -> float:
     return raw.objective * slp.objective_scale
 
 
+def _options(slp, **changes):
+    """``Settings()``'s IPM options for ``slp``, with ``changes``."""
+    return Settings().ipm_options(slp.n_samples).replace(**changes)
+
+
 def _bound(problem, kind, mult, cap=None, price=None):
     return trajectory_bound(problem, kind, mult, w=W if kind == "penalty" else 0.0,
                             max_mutation=_K.get(id(problem)) if kind == "constrained" else None,
@@ -87,7 +92,7 @@ def test_bound_is_tight_at_the_interior_point_multipliers(problems, name, kind):
     prob = problems[name]
     opt = _optimum(prob, kind)
     slp = _build(prob, kind)
-    sol = solve_staged(slp, Settings(), tol=1e-11, certify=False)
+    sol = solve_staged(slp, _options(slp, tol=1e-11, certify=False))
     mult = staged_multipliers(prob, slp, sol.lam)
     lb = _bound(prob, kind, mult)
     assert lb <= opt * (1 + 1e-12)
@@ -105,7 +110,7 @@ def test_force_bounds_are_what_makes_the_bound_tight_when_they_are_active(proble
     prob = problems["tight"]
     opt = _optimum(prob, "penalty")
     slp = _build(prob, "penalty")
-    sol = solve_staged(slp, Settings(), tol=1e-11, certify=False)
+    sol = solve_staged(slp, _options(slp, tol=1e-11, certify=False))
     mult = staged_multipliers(prob, slp, sol.lam)
     assert mult.limit is not None and np.abs(mult.limit).max() > 1e-6  # active bound rows
     loose = Multipliers(mult.force + mult.limit, mult.mutation, None, mult.mutation_limit)
@@ -123,7 +128,7 @@ def test_stage2_bound_is_below_the_capped_optimum(problems, name, kind):
     cap = V1 * 1.01
     opt = _optimum(prob, kind, stage=2, cap=cap)
     slp = _build(prob, kind, stage=2, cap=cap)
-    sol = solve_staged(slp, Settings(), tol=1e-11, certify=False)
+    sol = solve_staged(slp, _options(slp, tol=1e-11, certify=False))
     mult = staged_multipliers(prob, slp, sol.lam)
     lb = _bound(prob, kind, mult, cap=cap)
     assert lb <= opt * (1 + 1e-12)
@@ -144,7 +149,7 @@ def test_the_price_only_chooses_where_weights_are_charged(problems, tol):
     prob = problems["limited"]
     opt = _optimum(prob, "penalty")
     slp = _build(prob, "penalty")
-    sol = solve_staged(slp, Settings(), tol=tol, certify=False)
+    sol = solve_staged(slp, _options(slp, tol=tol, certify=False))
     mult = staged_multipliers(prob, slp, sol.lam)
     V = float(penalty_values(staged_forces(prob, slp, sol.y), W).max())
     priced = _bound(prob, "penalty", mult, price=V)
@@ -186,7 +191,7 @@ def test_purified_stage2_multipliers_are_valid_and_drop_the_inactive_complementa
     optimum of the capped stage 2, and, at the centred iterates of the IPM's last stretch
     (certificates 1e-10 to 1e-3), at most half the certified gap of the plain projection,
     because the inactive rows' share of the complementarity is gone."""
-    from allocator.backends import banded_ipm
+    from allocator.backends.banded_ipm import endgame, operators
     from allocator.formulations.staged import staged_forces, trajectory_dual_bound
     from allocator.stage import TrajectoryObjective, certified_gap
 
@@ -194,8 +199,8 @@ def test_purified_stage2_multipliers_are_valid_and_drop_the_inactive_complementa
     obj = TrajectoryObjective("penalty", w=W)
     slp = build_penalty_trajectory(prob, W, stage=2, cap=None, cap_penalty=1000.0,
                                    stage2="weighted")
-    st = Settings()
-    op = banded_ipm._operator(slp, st)
+    options = _options(slp, tol=1e-9, certify=False, certificate_alone=False)
+    op = operators.make_operator(slp, options)
     c, cg, e = np.asarray(slp.c, float), float(slp.c_glob), np.asarray(slp.e, float)
     iterates = []
 
@@ -203,11 +208,11 @@ def test_purified_stage2_multipliers_are_valid_and_drop_the_inactive_complementa
         iterates.append((y, s, lam))
         return np.inf
 
-    solve_staged(slp, st, tol=1e-9, certify=False, certificate=record, certificate_alone=False)
+    solve_staged(slp, options, certificate=record)
     compared = 0
     for y, s, lam in iterates:
         w = e - op.apply(y, s)
-        pure = banded_ipm._purified(op, lam, w, c, cg, 1e-2)
+        pure = endgame.purified(op, lam, w, c, cg, 1e-2)
         assert pure.min() >= 0 and np.all(pure[lam <= 1e-2 * w] == 0)
         ry, rs = op.apply_t(pure)
         assert max(np.abs(ry + c).max(), abs(rs + cg)) <= 1e-9 * (1 + abs(cg))
@@ -215,7 +220,7 @@ def test_purified_stage2_multipliers_are_valid_and_drop_the_inactive_complementa
         cap = float(V_t.max())
         lb = trajectory_dual_bound(prob, slp, pure, cap=cap, price=cap)
         assert lb <= _optimum(prob, "penalty", stage=2, cap=cap) * (1 + 1e-12)
-        plain = certified_gap(prob, obj, slp, 2, y, banded_ipm._projected(op, lam, c, cg), 1)
+        plain = certified_gap(prob, obj, slp, 2, y, endgame.projected(op, lam, c, cg), 1)
         if 1e-10 < plain <= 1e-3:
             compared += 1
             assert certified_gap(prob, obj, slp, 2, y, pure, 1) <= 0.5 * plain

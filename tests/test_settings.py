@@ -73,7 +73,7 @@ def test_iteration_limit_reaches_the_ipm():
     problem = synthetic_problem(30, 12, seed=3)
     slp = build_penalty_trajectory(problem, 50.0)
     short = Settings(ipm_max_iter=3, ipm_max_iter_samples=10**9)
-    sol = solve_staged(slp, short)
+    sol = solve_staged(slp, short.ipm_options(slp.n_samples))
     assert sol.status == Status.MAX_ITER and sol.iterations == 3
     assert solve_staged(slp).status == Status.OPTIMAL
     with pytest.raises(NotOptimalError):

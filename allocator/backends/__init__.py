@@ -1,14 +1,15 @@
-"""Solver backends for :class:`~allocator.formulations.program.LinearProgram`.
+"""Solver backends: the banded interior-point method (:mod:`.banded_ipm`) for the block-banded
+trajectory LPs, and the general LP backends (Clarabel, HiGHS, linprog) for any
+:class:`~allocator.formulations.program.LinearProgram`.
 
-Each backend module turns a program into a :class:`RawSolution` and maps its native status to
-:class:`~allocator.result.Status`. A backend is registered only when its package imports. The
-built-in backends (Clarabel, HiGHS, linprog) are imported on the first call of
-:func:`solve_lp` or :func:`available_lp_backends`, so that a process that never solves a
-general LP does not pay for their imports.
+Each general backend turns a program into a :class:`RawSolution` and maps its native status
+to :class:`~allocator.result.Status`; :mod:`.registry` names them in a static table and imports
+one on its first solve.
 """
 
 from __future__ import annotations
 
-from ._base import RawSolution, available_lp_backends, register_lp_backend, solve_lp
+from .raw import RawSolution
+from .registry import available_lp_backends, register_lp_backend, solve_lp
 
 __all__ = ["RawSolution", "available_lp_backends", "register_lp_backend", "solve_lp"]

@@ -4,17 +4,13 @@ from __future__ import annotations
 
 import time
 
+import clarabel
 import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
 from ..result import Status
-from ._base import RawSolution, register_lp_backend
-
-try:
-    import clarabel
-except ImportError:  # pragma: no cover
-    clarabel = None
+from .raw import RawSolution
 
 _STATUS = {
     "Solved": Status.OPTIMAL,
@@ -78,7 +74,3 @@ def _solve_clarabel(lp, tol: float) -> RawSolution:
     x = np.asarray(sol.x) if status in (Status.OPTIMAL, Status.INACCURATE) else None
     return RawSolution(x, float(sol.obj_val), float(sol.obj_val_dual), status, name,
                        int(sol.iterations), elapsed, "clarabel")
-
-
-if clarabel is not None:
-    register_lp_backend("clarabel", solve_clarabel)

@@ -6,16 +6,12 @@ import os
 import sys
 import time
 
+import highspy
 import numpy as np
 
 from ..errors import SolverError
 from ..result import Status
-from ._base import RawSolution, register_lp_backend
-
-try:
-    import highspy
-except ImportError:  # pragma: no cover
-    highspy = None
+from .raw import RawSolution
 
 
 def _new_highs():
@@ -103,7 +99,3 @@ def solve_highs(lp, tol: float = 1e-9, method: str = "ipm") -> RawSolution:
                                                                     0))
     return RawSolution(x, float(info.objective_function_value), dual, status, name, iters,
                        elapsed, "highs")
-
-
-if highspy is not None:
-    register_lp_backend("highs", solve_highs)

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from ..result import Status
-from ._base import RawSolution, register_lp_backend
+from .raw import RawSolution
 
 
 def solve_linprog(lp, tol: float = 1e-9) -> RawSolution:
@@ -40,6 +40,3 @@ def solve_linprog(lp, tol: float = 1e-9) -> RawSolution:
     return RawSolution(res.x if status == Status.OPTIMAL else None,
                        float(res.fun) if res.fun is not None else float("nan"), dual, status,
                        str(res.message), int(getattr(res, "nit", 0)), elapsed, "linprog")
-
-
-register_lp_backend("linprog", solve_linprog)
