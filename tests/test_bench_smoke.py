@@ -216,15 +216,25 @@ def test_estimate_scales_from_the_nearest_case():
     assert paper.estimate({}, "step", 628, 24) is None
 
 
-def test_run_in_subprocess_reports_results_errors_and_timeouts():
+def test_run_in_subprocess_reports_results_errors_and_timeouts(monkeypatch):
+    """Results and errors come back; a child that does not answer in time is killed (not
+    waited for) and reported as a timeout."""
+    import multiprocessing as mp
     import time
 
     assert run_in_subprocess(divmod, (7, 2), 60.0) == ("ok", (3, 1))
     status, msg = run_in_subprocess(int, ("x",), 60.0)
     assert status == "error" and msg.startswith("ValueError: invalid literal")
-    t0 = time.perf_counter()
+    killed = []
+    kill = mp.context.SpawnProcess.kill
+
+    def recording_kill(proc):
+        killed.append(proc)
+        kill(proc)
+
+    monkeypatch.setattr(mp.context.SpawnProcess, "kill", recording_kill)
     assert run_in_subprocess(time.sleep, (30,), 1.0) == ("timeout", None)
-    assert time.perf_counter() - t0 < 15.0  # the child was killed, not waited for
+    assert len(killed) == 1 and not killed[0].is_alive()
 
 
 def test_coupling_benchmark_writes_to_the_current_directory(tmp_path, monkeypatch):
