@@ -7,12 +7,15 @@
 * the wall time of the command in a fresh process (``subprocess``), best and median of N;
 * the wall time of an interpreter that only imports numpy, scipy.linalg and numba, of one that
   imports the library and runs one cached kernel (numba's start-up, paid once per process),
-  and of one that imports the command line (what a fresh process pays before any work);
-* the warm in-process time of the same call (``mcpm_cli.main.main(argv)`` after one call).
+  and of ``mcpm --help`` (what a fresh process of the command pays before any work);
+* the warm in-process time of the same work done by the library's own functions (the model,
+  the trajectory, the inverse dynamics, :func:`allocator.allocate` and the force CSV, as the
+  command does them), after one untimed call.
 
 The ratio fresh / warm is the cold-start cost; its target is at most 2.2. The numba kernel
 cache must be warm (the command's first run after an install compiles the kernels once and
-says so on stderr); the script runs the command once before timing.
+says so on stderr); the script runs the command once before timing. The command runs only as
+a subprocess: the benchmarks do not import the command line (which imports them).
 """
 
 from __future__ import annotations
@@ -27,15 +30,33 @@ from pathlib import Path
 
 from benchmarks.common import default_out_dir, machine_info, machine_markdown
 
-COMMAND = ["allocate", "--modules", "2x2", "--method", "penalty", "--w", "500", "--horizon",
+LAYOUT, W = "2x2", 500.0
+COMMAND = ["allocate", "--modules", LAYOUT, "--method", "penalty", "--w", f"{W:g}", "--horizon",
            "trajectory", "--quiet"]
 TARGET = 2.2
-_ONE_KERNEL = ("import numpy as np; from allocator.backends._ipm_kernels import step_lengths; "
-               "w = np.ones(4); step_lengths(w, -w, w, -w)")
+_ONE_KERNEL = ("import numpy as np; from allocator.backends.banded_ipm.elementwise import "
+               "step_lengths; w = np.ones(4); step_lengths(w, -w, w, -w)")
 """A fresh interpreter that imports the IPM kernels' module (numba, and the ``allocator``
 package it belongs to) and runs one cached kernel: numba's own start-up (its import, scipy's
 BLAS it loads, and its compiler target, built once per process before any cached kernel runs)
 plus the library's imports."""
+
+
+def _warm(out_csv: str) -> None:
+    """The command's work by the library's functions in this process: the paper's model and
+    trajectory, the inverse dynamics, the whole-trajectory penalty allocation and the force
+    CSV (without progress bars, as the command runs in the fresh-process measurement)."""
+    import numpy as np
+
+    from allocator import AllocationProblem, allocate
+    from dynamics import inverse_dynamics, paper_model, paper_trajectory
+    from dynamics.trajectory import write_csv_atomic
+
+    traj = paper_trajectory()
+    dyn = inverse_dynamics(paper_model(LAYOUT), traj)
+    problem = AllocationProblem(dyn.J, dyn.b, t=traj.t)
+    res = allocate(problem, "penalty", w=W, horizon="trajectory", progress=False)
+    write_csv_atomic(out_csv, ["t", *dyn.labels], np.column_stack([problem.t, res.forces]))
 
 
 def _fresh(argv: list[str]) -> float:
@@ -55,22 +76,21 @@ def run(repeats: int = 7, out_dir=None) -> str:
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
         out_csv = str(Path(tmp) / "f.csv")
-        cmd = [py, "-m", "mcpm_cli.main", *COMMAND, "--out", out_csv]
+        mcpm = [py, "-m", "mcpm_cli.main"]  # the ``mcpm`` command, in this interpreter
+        cmd = [*mcpm, *COMMAND, "--out", out_csv]
         _fresh(cmd)  # the kernel cache is warm from here on
         _fresh([py, "-c", _ONE_KERNEL])
-        from mcpm_cli.main import main
-
-        argv = [*COMMAND, "--out", out_csv]
-        main(argv)
+        warm_csv = str(Path(tmp) / "warm.csv")
+        _warm(warm_csv)
         fresh, base, kernel, imports, warm = [], [], [], [], []
         for _ in range(repeats):
             fresh.append(_fresh(cmd))
             base.append(_fresh([py, "-c", "import numpy, scipy.linalg, numba"]))
             kernel.append(_fresh([py, "-c", _ONE_KERNEL]))
-            imports.append(_fresh([py, "-c", "import mcpm_cli.main as m; m.build_parser()"]))
-            main(argv)
+            imports.append(_fresh([*mcpm, "--help"]))
+            _warm(warm_csv)
             t0 = time.perf_counter()
-            main(argv)
+            _warm(warm_csv)
             warm.append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in
            (("fresh", fresh), ("base", base), ("kernel", kernel), ("imports", imports),
@@ -88,9 +108,10 @@ def run(repeats: int = 7, out_dir=None) -> str:
         f"{min(base):.3f} |",
         f"| fresh interpreter running one cached kernel (numba's start-up, library imported) | "
         f"{med['kernel']:.3f} | {min(kernel):.3f} |",
-        f"| fresh interpreter importing the command line | {med['imports']:.3f} | "
-        f"{min(imports):.3f} |",
-        f"| warm call in process (`main(argv)`) | {med['warm']:.3f} | {min(warm):.3f} |",
+        f"| fresh process, `mcpm --help` (the command line's start-up) | "
+        f"{med['imports']:.3f} | {min(imports):.3f} |",
+        f"| warm in process, the library's functions doing the command's work | "
+        f"{med['warm']:.3f} | {min(warm):.3f} |",
         "",
         f"Fresh / warm: **{ratio:.2f}** (target at most {TARGET}).", "",
     ]

@@ -12,7 +12,7 @@ import re
 import sys
 import warnings
 
-from . import common
+from . import common, extras
 
 _SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "cmd_cosim",
                 "cmd_bench", "cmd_study")
@@ -102,8 +102,14 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    """Run the subcommand; an error becomes one ``error:`` line and its exit code."""
+    """Run the subcommand; an error becomes one ``error:`` line and its exit code.
+
+    A command that needs an extra (:mod:`mcpm_cli.extras`) checks for its modules before any
+    work; a missing one is one line naming the extra to install, exit 2.
+    """
+    command = extras.command_name(args)
     try:
+        extras.require(command)
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         common.error("interrupted")
@@ -111,6 +117,7 @@ def _run(args) -> int:
     except Exception as err:  # one line, mapped exit code
         if args.verbose:
             _log.error("failed", exc_info=err)
+        err = extras.explain(err, command)
         common.error(err)
         return common.exit_code(err)
 
