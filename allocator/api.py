@@ -39,6 +39,7 @@ import numpy as np
 from .errors import InvalidProblemError
 from .per_sample import least_norm_allocation, step_allocation
 from .problem import AllocationProblem
+from .resources import check_allocation_memory
 from .result import Allocation
 from .settings import TRAJECTORY_SOLVERS, Settings
 
@@ -65,9 +66,11 @@ __all__ = ["allocate", "METHODS", "ALIASES", "W_MAX"]
 METHODS = ("least_norm", "minmax", "penalty", "constrained", "family")
 ALIASES = {"mp": "least_norm", "moore_penrose": "least_norm"}
 """Other names :func:`allocate` accepts for a method."""
-W_MAX = 1e9
-"""Largest penalty coefficient: beyond it the peak force ``H`` falls below the solvers'
-tolerance in ``V = H + w U``. To bound the mutation, use ``method="constrained"``."""
+W_MAX = 1e5
+"""Largest penalty coefficient. Beyond it the peak force ``H`` is a share of ``V = H + w U``
+below what the certificates resolve: the whole-trajectory stage 2 and the per-sample
+multipliers of HiGHS miss the gap tolerance, while ``U`` is already as small as the form
+allows. To bound the mutation, use ``method="constrained"``."""
 K_MAX_SCALE = 1e12
 """Largest ``max_mutation`` of the constrained form, in units of the problem's force scale."""
 _PER_SAMPLE = ("least_norm", "minmax")
@@ -380,6 +383,8 @@ def allocate(problem: AllocationProblem, method: str = "penalty", *, w: float | 
             raise InvalidProblemError("max_mutation", "method='constrained' needs K > 0 "
                                       "(max_mutation per sample, or max_rate per second)")
         max_mutation = _check_K(max_mutation, problem)
+    check_allocation_memory(problem, method, horizon, solver, settings, gap=gap,
+                            optimizer=optimizer)  # MemoryLimitError before any large array
     res = _dispatch(problem, method, w, horizon, max_mutation, solver, optimizer, seed,
                     pso_options, settings, progress, gap, family)
     return _stated(res, problem, method, w, w_rate, max_mutation, max_rate)

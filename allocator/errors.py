@@ -11,6 +11,7 @@ from __future__ import annotations
 __all__ = [
     "AllocationError",
     "InvalidProblemError",
+    "MemoryLimitError",
     "InfeasibleError",
     "SolverError",
     "NotOptimalError",
@@ -35,6 +36,26 @@ class InvalidProblemError(AllocationError, ValueError):
     def __init__(self, argument: str, message: str):
         self.argument = argument
         super().__init__(f"{argument}: {message}")
+
+
+class MemoryLimitError(InvalidProblemError):
+    """A solve whose estimated peak memory exceeds the limit (``Settings.memory_limit``, by
+    default the machine's physical memory), refused before it starts.
+
+    Attributes
+    ----------
+    estimate, limit : float [bytes]
+    """
+
+    def __init__(self, estimate: float, limit: float, what: str):
+        self.estimate = float(estimate)
+        self.limit = float(limit)
+        super().__init__("memory", f"{what} needs an estimated {_gb(estimate)}, more than the "
+                         f"{_gb(limit)} allowed (Settings.memory_limit)")
+
+
+def _gb(size: float) -> str:
+    return f"{size / 1e9:.3g} GB"
 
 
 class InfeasibleError(AllocationError):

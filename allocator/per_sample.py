@@ -8,7 +8,7 @@ import numpy as np
 
 from .errors import InfeasibleError, InvalidProblemError
 from .metrics import penalty_values
-from .problem import AllocationProblem
+from .problem import AllocationProblem, least_norm_solution
 from .result import Allocation, Certificate, Status
 from .settings import Settings
 from .step import SAMPLE_BACKENDS, StepAllocator
@@ -24,7 +24,7 @@ def least_norm_allocation(problem: AllocationProblem, settings: Settings) -> All
     the ``sq2``/``sum`` member of the family instead.)
     """
     t0 = time.perf_counter()
-    F = problem.least_norm
+    F = least_norm_solution(problem.J, problem.b)  # batched 6 x 6 solves, no SVD
     elapsed = time.perf_counter() - t0
     verify(problem, F, "svd", settings.gap_tol)
     obj = float(_row_norms(F).max())

@@ -137,6 +137,12 @@ class Settings:
     lp_tol: float = 1e-9
     """Tolerance passed to Clarabel, HiGHS and linprog for the trajectory LPs."""
 
+    # -- resources
+    memory_limit: float | None = None
+    """Largest estimated peak memory [bytes] of a solve (``allocator.resources.
+    allocation_memory``); a solve above it raises ``MemoryLimitError`` before it starts
+    instead of running out of memory. ``None``: the machine's physical memory."""
+
     # -- progress
     progress_interval: float = 0.5
     """Seconds between redraws of a progress bar."""
@@ -173,6 +179,10 @@ class Settings:
                              f"{self.ipm_penalty_raise_factor!r}")
         if self.kernels not in KERNELS:
             raise ValueError(f"Settings.kernels must be one of {KERNELS}, got {self.kernels!r}")
+        if self.memory_limit is not None and not (
+                isinstance(self.memory_limit, int | float) and self.memory_limit > 0):
+            raise ValueError(f"Settings.memory_limit must be None or a number > 0, got "
+                             f"{self.memory_limit!r}")
         if not self.ipm_retry_deltas:
             raise ValueError("Settings.ipm_retry_deltas must hold at least one value")
         try:

@@ -11,6 +11,7 @@ returned forces, and a dual bound from the solver's multipliers gives the per-sa
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,12 @@ from .problem import _real
 __all__ = ["StepAllocator", "StepResult", "SAMPLE_BACKENDS"]
 
 SAMPLE_BACKENDS = ("daqp", "highs", "clarabel")
+
+_DAQP_EQUALITY = 5  # DAQP's constraint sense for an equality row (active and immutable)
+_CLARABEL_TOL = 1e-11  # Clarabel's gap and feasibility tolerances: its multipliers certify
+#                        the sample at gap_tol once their residual is charged
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -71,7 +78,8 @@ class StepAllocator:
     max_mutation : float or (n,) [N], optional
         Per-leg bound on ``|tau_t - tau_(t-1)|``.
     force_scale : float [N]
-        Forces are divided by this inside the solver.
+        Force unit of a sample whose least-norm forces and previous forces all vanish (every
+        other sample is scaled by its own peak force, :meth:`sample_scale`).
     backend : {"daqp", "highs", "clarabel"}
     tol : float
         Largest accepted relative gap and (scaled) residual.
@@ -91,18 +99,21 @@ class StepAllocator:
             raise InvalidProblemError("backend", f"unknown {backend!r}; one of {SAMPLE_BACKENDS}")
         if max_mutation is not None and np.any(np.asarray(max_mutation) <= 0):
             raise InvalidProblemError("max_mutation", "must be > 0")
+        if not (np.isfinite(force_scale) and force_scale > 0):
+            raise InvalidProblemError("force_scale", f"must be finite and > 0, got {force_scale}")
         self.n = int(n)
         self.w = float(w)
         self.scale = float(force_scale)
         self.backend = backend
         self.tol = tol
-        self._lower = None if lower is None else np.broadcast_to(lower, (n,)) / self.scale
-        self._upper = None if upper is None else np.broadcast_to(upper, (n,)) / self.scale
-        self._mm = None if max_mutation is None else (np.broadcast_to(max_mutation, (n,))
-                                                      / self.scale)
-        self._lp = SampleLP.allocate(self.n, self.w)
+        self._lower = None if lower is None else np.broadcast_to(lower, (n,)).astype(float)
+        self._upper = None if upper is None else np.broadcast_to(upper, (n,)).astype(float)
+        self._mm = None if max_mutation is None else np.broadcast_to(max_mutation,
+                                                                     (n,)).astype(float)
+        self._lp = SampleLP.allocate(self.n, self.w, normalised=backend == "daqp")
         self._model = None
-        self._prev: np.ndarray | None = None
+        self._fixed: np.ndarray | None = None  # variables DAQP's model holds as equalities
+        self._prev: np.ndarray | None = None  # [N]
         self.samples = 0
         self.fallbacks = 0
         """Samples DAQP could not solve (even cold) and HiGHS solved instead."""
@@ -123,13 +134,29 @@ class StepAllocator:
         f = np.asarray(forces, dtype=float)
         if f.shape != (self.n,) or not np.isfinite(f).all():
             raise InvalidProblemError("forces", f"expected {self.n} finite values, got {f.shape}")
-        self._prev = f / self.scale
+        self._prev = f.copy()
         self.samples = max(self.samples, 1)
 
     @property
     def previous(self) -> np.ndarray | None:
         """Forces chosen at the previous sample [N], or ``None``."""
-        return None if self._prev is None else self._prev * self.scale
+        return None if self._prev is None else self._prev.copy()
+
+    def sample_scale(self, J_t: np.ndarray, b_t: np.ndarray) -> float:
+        """The force unit [N] of one sample's LP: the larger of its least-norm peak force and
+        the previous sample's peak force (``force_scale`` when both vanish).
+
+        Each sample is scaled on its own, so that the solver's absolute tolerances mean the
+        same relative accuracy on a sample whose wrench is far above or below the others'.
+        """
+        try:
+            ln = J_t.T @ np.linalg.solve(J_t @ J_t.T, b_t)
+        except np.linalg.LinAlgError:  # rank-deficient J_t: the least-squares minimum norm
+            ln = np.linalg.lstsq(J_t, b_t, rcond=None)[0]
+        s = float(np.abs(ln).max()) if ln.size else 0.0
+        if self._prev is not None:
+            s = max(s, float(np.abs(self._prev).max()))
+        return s if np.isfinite(s) and s > 0 else self.scale
 
     def step(self, J_t, b_t, lower=None, upper=None) -> StepResult:
         """Allocate one sample. ``J_t``: (6, n); ``b_t``: (6,) [N, N·m].
@@ -143,28 +170,30 @@ class StepAllocator:
                                       f"{J_t.shape} and {b_t.shape}")
         if not (np.isfinite(J_t).all() and np.isfinite(b_t).all()):
             raise InvalidProblemError("J_t", f"NaN or inf in sample {self.samples + 1}")
-        lo = self._lower if lower is None else np.asarray(lower, float) / self.scale
-        hi = self._upper if upper is None else np.asarray(upper, float) / self.scale
+        sc = self.sample_scale(J_t, b_t)
+        lo = self._lower if lower is None else np.asarray(lower, float)
+        hi = self._upper if upper is None else np.asarray(upper, float)
+        prev = None if self._prev is None else self._prev / sc
         lp = self._lp
-        lp.set_sample(J_t, b_t / self.scale, self._prev, lo, hi, self._mm)
+        lp.set_sample(J_t, b_t / sc, prev, None if lo is None else lo / sc,
+                      None if hi is None else hi / sc, None if self._mm is None else self._mm / sc)
         z, lam_z, lam_r, iters = self._solve(lp)
         tau = z[: self.n]
         H = float(np.abs(tau).max())
-        U = 0.0 if self._prev is None else float(np.abs(tau - self._prev).max())
+        U = 0.0 if prev is None else float(np.abs(tau - prev).max())
         V = H + self.w * U
-        bound, stat = lp.dual_bound(lam_z, lam_r)
-        gap = (V - bound) / max(V, 1.0 / self.scale)
-        res = float(np.abs(J_t @ tau - b_t / self.scale).max())
-        if gap > self.tol or stat > self.tol or res > self.tol * max(1.0, np.abs(b_t).max()
-                                                                     / self.scale):
+        # a valid bound whatever the multipliers' stationarity residual (charged at V)
+        bound = lp.certified_bound(lam_z, lam_r, V)
+        gap = (V - bound) / max(V, 1.0 / sc)  # relative above 1 N
+        res = float(np.abs(J_t @ tau - b_t / sc).max())
+        if not (gap <= self.tol and res <= self.tol * max(1.0, np.abs(b_t).max() / sc)):
             raise NotOptimalError(self.backend, f"sample {self.samples + 1}: gap {gap:.2e}, "
-                                  f"stationarity {stat:.2e}, residual {res:.2e} exceed "
-                                  f"tolerance {self.tol:g}")
-        self._prev = tau.copy()
+                                  f"residual {res:.2e} exceed tolerance {self.tol:g}")
+        forces = tau * sc
+        self._prev = forces.copy()
         self.samples += 1
-        return StepResult(tau * self.scale, H * self.scale, U * self.scale, V * self.scale,
-                          bound * self.scale, max(gap, 0.0), res * self.scale, iters,
-                          np.array(lam_r[:6], dtype=float))
+        return StepResult(forces, H * sc, U * sc, V * sc, bound * sc, max(gap, 0.0), res * sc,
+                          iters, np.array(lam_r[:6], dtype=float))
 
     # ------------------------------------------------------------------ backends
     def _infeasible(self, detail: str):
@@ -184,13 +213,22 @@ class StepAllocator:
         nz = lp.n + 2
         bu = np.concatenate([lp.zhi, lp.hi])
         bl = np.concatenate([lp.zlo, lp.lo])
+        fixed = lp.zlo >= lp.zhi  # a passive leg, or equal force bounds: an equality for DAQP
+        if self._model is not None and not np.array_equal(fixed, self._fixed):
+            self._model = None
         warm = self._model is not None
-        if warm:
-            flag = self._model.update(A=lp.A, bupper=bu, blower=bl)
-            if flag < 0:
-                raise SolverError("daqp", f"update failed (exit flag {flag})", flag)
-        else:
-            self._setup_daqp(lp, bu, bl)
+        try:
+            if warm:
+                flag = self._model.update(A=lp.A, bupper=bu, blower=bl)
+                if flag < 0:
+                    raise SolverError("daqp", f"update failed (exit flag {flag})", flag)
+            else:
+                self._setup_daqp(lp, bu, bl)
+        except SolverError as err:
+            log.info("sample %d: %s; solved by HiGHS", self.samples + 1, err)
+            self._model = None
+            self.fallbacks += 1
+            return self._solve_highs(lp)
         x, _, flag, info = self._model.solve()
         if flag < 1 and flag != -1 and warm:
             # warm start from a far active set can cycle (exit flag -2): start cold once
@@ -214,9 +252,12 @@ class StepAllocator:
         self._model.settings = {"eps_prox": 1e-2, "eta_prox": 1e-12, "primal_tol": 1e-10,
                                 "dual_tol": 1e-12, "iter_limit": 10000}
         sense = np.zeros(bu.size, dtype=np.int32)
-        sense[nz : nz + 6] = 5
+        sense[nz : nz + 6] = _DAQP_EQUALITY
+        self._fixed = lp.zlo >= lp.zhi
+        sense[:nz][self._fixed] = _DAQP_EQUALITY
         flag, _ = self._model.setup(np.zeros((nz, nz)), lp.c, lp.A, bu, bl, sense)
         if flag < 0:
+            self._model = None
             raise SolverError("daqp", f"setup failed (exit flag {flag})", flag)
 
     def _split_rows(self, lp: SampleLP):
@@ -266,7 +307,7 @@ class StepAllocator:
         rhs = np.concatenate([b_eq, b_ub, lp.zhi[zu], -lp.zlo[zl]])
         st = clarabel.DefaultSettings()
         st.verbose = False
-        st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = 1e-10
+        st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = _CLARABEL_TOL
         solver = clarabel.DefaultSolver(sp.csc_matrix((nz, nz)), lp.c, sp.csc_matrix(A), rhs,
                                         [clarabel.ZeroConeT(6),
                                          clarabel.NonnegativeConeT(A.shape[0] - 6)], st)

@@ -36,6 +36,7 @@ import numpy as np
 
 from .errors import NonFiniteError
 from .kinematics import LegKinematics, leg_frames, leg_kinematics
+from .resources import check_memory, inverse_dynamics_memory
 from .trajectory import Trajectory
 
 __all__ = ["InverseDynamics", "inverse_dynamics", "platform_bodies_wrench", "leg_joint_forces"]
@@ -155,7 +156,8 @@ def _check_wrench(Q: np.ndarray, offset: int) -> None:
 
 
 def inverse_dynamics(model, traj, check: bool = True, chunk: int = 4096,
-                     keep_kinematics: bool | None = None) -> InverseDynamics:
+                     keep_kinematics: bool | None = None,
+                     memory_limit: float | None = None) -> InverseDynamics:
     """``J`` and ``b`` of the trajectory (see module docstring).
 
     Parameters
@@ -171,8 +173,14 @@ def inverse_dynamics(model, traj, check: bool = True, chunk: int = 4096,
         Samples processed at a time (bounds the temporaries; results do not depend on it).
     keep_kinematics : bool, optional
         Keep the per-leg kinematic state in the result (default: when ``T * n <= 2e6``).
+    memory_limit : float [bytes], optional
+        Refuse (:class:`~dynamics.errors.ConfigError`) when the estimated memory
+        (:func:`dynamics.resources.inverse_dynamics_memory`) exceeds it (default: the
+        machine's physical memory).
     """
     T, n = len(traj), model.n_legs
+    check_memory(inverse_dynamics_memory(n, T), f"the inverse dynamics of {T} samples and "
+                 f"{n} legs", "trajectory", memory_limit)
     keep = T * n <= 2_000_000 if keep_kinematics is None else keep_kinematics
     if T <= chunk:
         kin, b = _chunk_b(model, traj, slice(0, T), check)

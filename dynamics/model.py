@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import ConfigError
+from .resources import check_memory, model_memory
 
 __all__ = [
     "RigidBody",
@@ -307,6 +308,9 @@ class MCPM:
             v = getattr(self, key)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise ConfigError(f"layout.{key}", f"must be an integer >= 1, got {v!r}")
+        n_legs = 6 * int(self.rows) * int(self.cols)
+        check_memory(model_memory(n_legs), f"a {self.rows} x {self.cols} layout ({n_legs} legs)",
+                     "layout")
         object.__setattr__(self, "pitch", _positive("layout.pitch", self.pitch))
         if self.platform is None:
             object.__setattr__(self, "platform", _paper_platform(self.rows, self.cols))

@@ -40,8 +40,12 @@ class SampleLP:
     n: int
 
     @classmethod
-    def allocate(cls, n: int, w: float) -> SampleLP:
-        """Preallocate the structure for ``n`` legs (data filled by :meth:`set_sample`)."""
+    def allocate(cls, n: int, w: float, normalised: bool = False) -> SampleLP:
+        """Preallocate the structure for ``n`` legs (data filled by :meth:`set_sample`).
+
+        ``normalised`` divides the objective by ``1 + w``: O(1) costs at any weight, which a
+        solver with absolute dual tolerances (DAQP) needs at large ``w``; a solver with
+        relative tolerances is more accurate on the plain costs ``(1, w)``."""
         A = np.zeros((6 + 4 * n, n + 2))
         eye = np.eye(n)
         for blk, (col, sign) in enumerate(((n, -1.0), (n, 1.0), (n + 1, -1.0), (n + 1, 1.0))):
@@ -53,8 +57,9 @@ class SampleLP:
         hi[6 : 6 + n] = 0.0  # tau - h <= 0
         lo[6 + n : 6 + 2 * n] = 0.0  # tau + h >= 0
         c = np.zeros(n + 2)
-        c[n] = 1.0
-        c[n + 1] = w
+        unit = 1.0 + w if normalised else 1.0
+        c[n] = 1.0 / unit
+        c[n + 1] = w / unit
         zlo = np.concatenate([np.full(n, -BIG), [0.0, 0.0]])
         zhi = np.full(n + 2, BIG)
         return cls(A, lo, hi, zlo, zhi, c, n)
@@ -89,11 +94,46 @@ class SampleLP:
         :math:`d = -\sum_i \lambda_i\,(\text{hi}_i \text{ if } \lambda_i > 0 \text{ else lo}_i)`.
         Returns ``(d, |r|_inf)``; ``d`` is a valid bound when ``r`` vanishes.
         """
+        d, r = self._bound_terms(lam_bounds, lam_rows)
+        return d, float(np.abs(r).max())
+
+    def _bound_terms(self, lam_bounds, lam_rows) -> tuple[float, np.ndarray]:
+        """``(d, r)`` of :meth:`dual_bound`."""
         r = self.c + self.A.T @ lam_rows + lam_bounds
         pick_rows = np.where(lam_rows > 0, self.hi, self.lo)
         pick_z = np.where(lam_bounds > 0, self.zhi, self.zlo)
-        d = -(lam_rows @ pick_rows) - (lam_bounds @ pick_z)
-        return float(d), float(np.abs(r).max())
+        return float(-(lam_rows @ pick_rows) - (lam_bounds @ pick_z)), r
+
+    def certified_bound(self, lam_bounds: np.ndarray, lam_rows: np.ndarray,
+                        V: float) -> float:
+        r"""A valid lower bound on the sample's optimal ``V`` from any multipliers, given a
+        feasible ``V`` (the value of the returned forces, scaled).
+
+        The bound is returned for :math:`V = h + w u` itself, also when the LP's objective is
+        normalised.
+
+        :meth:`dual_bound` gives :math:`c^\top z \ge r^\top z + d` for every feasible ``z``.
+        An optimal ``z*`` has :math:`|\tau^*_k| \le h^* \le V` and :math:`u^* \le V / w`
+        (``u* = 0`` at a first sample; with ``w = 0``, ``u*`` may be taken as
+        :math:`\max_k |\tau^*_k - \tau_{t-1,k}| \le V + \max_k |\tau_{t-1,k}|`), so
+        :math:`r^\top z^*` is at least its least value over that box (the force bounds
+        included), and the bound holds whatever the multipliers' stationarity residual ``r``.
+        """
+        n = self.n
+        d, r = self._bound_terms(lam_bounds, lam_rows)
+        w = self.c[n + 1] / self.c[n]
+        if self.zhi[n + 1] <= 0.0:  # first sample: u is fixed at 0
+            u_max = 0.0
+        elif w > 0:
+            u_max = V / w
+        else:
+            prev = self.hi[6 + 2 * n : 6 + 3 * n]
+            u_max = V + float(np.abs(prev).max())
+        # the least r^T z over the box that holds the optimum
+        lo = np.concatenate([np.maximum(-V, self.zlo[:n]), [0.0, 0.0]])
+        hi = np.concatenate([np.minimum(V, self.zhi[:n]), [V, u_max]])
+        charge = float(np.minimum(r * lo, r * hi).sum())
+        return (d + charge) / self.c[n]  # the LP's objective is V / unit
 
 
 def sample_rows(n: int) -> dict[str, slice]:
