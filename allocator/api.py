@@ -69,8 +69,8 @@ ALIASES = {"mp": "least_norm", "moore_penrose": "least_norm"}
 W_MAX = 1e5
 """Largest penalty coefficient. Beyond it the peak force ``H`` is a share of ``V = H + w U``
 below what the certificates resolve: the whole-trajectory stage 2 and the per-sample
-multipliers of HiGHS miss the gap tolerance, while ``U`` is already as small as the form
-allows. To bound the mutation, use ``method="constrained"``."""
+multipliers of HiGHS miss the gap tolerance. To bound the mutation, use
+``method="constrained"``."""
 K_MAX_SCALE = 1e12
 """Largest ``max_mutation`` of the constrained form, in units of the problem's force scale."""
 _PER_SAMPLE = ("least_norm", "minmax")
