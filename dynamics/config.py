@@ -16,7 +16,8 @@ TOML schema (every key optional; defaults are the paper's values, docs/conventio
 
 ``com`` of load and platform is in ``{P}`` relative to ``P``; inertias are 3 diagonal entries or
 a 3x3 matrix about the centroid (``{P}`` axes; leg bodies in ``{A}`` axes). Unknown keys, wrong
-shapes and non-physical values raise :class:`ConfigError` naming the key.
+types (a boolean, a string or a date where a number is expected; an integer is a number),
+wrong shapes and non-physical values raise :class:`ConfigError` naming the key.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from .errors import ConfigError
 from .model import MCPM, LegUnit, ModuleUnit, RigidBody, _inertia, _mass, _positive, _vec
 from .textfile import read_text
 
-__all__ = ["load_config", "model_from_dict", "model_to_dict"]
+__all__ = ["load_config", "model_from_dict", "model_to_dict", "CONFIG_MAX_BYTES"]
 
 _SCHEMA = {
     "gravity": None,
@@ -62,6 +63,51 @@ def _check_keys(data: dict) -> None:
                 raise ConfigError(f"{key}.{k}", f"unknown key (known: {', '.join(sorted(sub))})")
 
 
+CONFIG_MAX_BYTES = 16 * 2**20
+"""Size limit of a TOML model file (16 MiB)."""
+
+
+def _type_name(value) -> str:
+    """The TOML type of ``value``, for messages."""
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    return f"a {type(value).__name__}"
+
+
+def _number(key: str, value) -> float | int:
+    """``value`` if it is a TOML integer or float; a boolean, a string, a date or a table
+    raises :class:`ConfigError` naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        shown = str(value).lower() if isinstance(value, bool) else repr(value)
+        raise ConfigError(key, f"expected a number, got {shown} ({_type_name(value)})")
+    return value
+
+
+def _numbers(key: str, value):
+    """``value`` if it is a number or (nested) arrays of numbers; any other element raises
+    :class:`ConfigError` naming ``key`` and the element's position."""
+    def check(v, where):
+        if isinstance(v, list):
+            for i, item in enumerate(v):
+                check(item, [*where, i])
+            return
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            shown = str(v).lower() if isinstance(v, bool) else repr(v)
+            at = "".join(f"[{i}]" for i in where)
+            what = f"element {at}" if where else "value"
+            raise ConfigError(key, f"expected numbers, got {shown} ({_type_name(v)}) as "
+                                   f"{what}")
+
+    check(value, [])
+    return value
+
+
 def _int(key: str, value) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ConfigError(key, f"must be an integer >= 1, got {value!r}")
@@ -69,6 +115,7 @@ def _int(key: str, value) -> int:
 
 
 def _array(key: str, value, shape) -> np.ndarray:
+    _numbers(key, value)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:
@@ -78,11 +125,22 @@ def _array(key: str, value, shape) -> np.ndarray:
     return arr
 
 
+def _pos(key: str, value) -> float:
+    """A number ``> 0`` (strictly typed)."""
+    return _positive(key, _number(key, value))
+
+
+def _vector(key: str, value, n: int = 3) -> np.ndarray:
+    """``n`` numbers (strictly typed)."""
+    return _vec(key, _numbers(key, value), n)
+
+
 def _body(section: str, data: dict, default: RigidBody) -> RigidBody:
-    mass = _mass(f"{section}.mass", data["mass"]) if "mass" in data else default.mass
-    com = _vec(f"{section}.com", data["com"]) if "com" in data else default.com
-    inertia = (_inertia(f"{section}.inertia", data["inertia"]) if "inertia" in data
-               else default.inertia)
+    mass = (_mass(f"{section}.mass", _number(f"{section}.mass", data["mass"]))
+            if "mass" in data else default.mass)
+    com = _vector(f"{section}.com", data["com"]) if "com" in data else default.com
+    inertia = (_inertia(f"{section}.inertia", _numbers(f"{section}.inertia", data["inertia"]))
+               if "inertia" in data else default.inertia)
     return RigidBody(default.name, mass, com, inertia)
 
 
@@ -98,7 +156,7 @@ def model_from_dict(data: dict, layout: tuple[int, int] | None = None) -> MCPM:
     if layout is not None:
         rows, cols = layout
     base = MCPM(rows=rows, cols=cols)
-    pitch = _positive("layout.pitch", lay["pitch"]) if "pitch" in lay else base.pitch
+    pitch = _pos("layout.pitch", lay["pitch"]) if "pitch" in lay else base.pitch
 
     lg = data.get("leg", {})
     dl = base.module.leg
@@ -107,12 +165,12 @@ def model_from_dict(data: dict, layout: tuple[int, int] | None = None) -> MCPM:
     pis = _body("leg.piston", {k[7:]: v for k, v in lg.items() if k.startswith("piston_")},
                 dl.piston)
     leg = LegUnit(
-        l1=_positive("leg.l1", lg["l1"]) if "l1" in lg else dl.l1,
-        l2=_positive("leg.l2", lg["l2"]) if "l2" in lg else dl.l2,
+        l1=_pos("leg.l1", lg["l1"]) if "l1" in lg else dl.l1,
+        l2=_pos("leg.l2", lg["l2"]) if "l2" in lg else dl.l2,
         cylinder=cyl, piston=pis,
-        min_length=_positive("leg.min_length", lg["min_length"]) if "min_length" in lg
+        min_length=_pos("leg.min_length", lg["min_length"]) if "min_length" in lg
         else dl.min_length,
-        max_length=_positive("leg.max_length", lg["max_length"]) if "max_length" in lg
+        max_length=_pos("leg.max_length", lg["max_length"]) if "max_length" in lg
         else dl.max_length,
     )
     md = data.get("module", {})
@@ -123,7 +181,7 @@ def model_from_dict(data: dict, layout: tuple[int, int] | None = None) -> MCPM:
     module = ModuleUnit(
         a=_array("module.a", md["a"], (6, 3)) if "a" in md else dm.a,
         b=_array("module.b", md["b"], (6, 3)) if "b" in md else dm.b,
-        platform_center=_vec("module.platform_center", md["platform_center"])
+        platform_center=_vector("module.platform_center", md["platform_center"])
         if "platform_center" in md else dm.platform_center,
         platform=mplat, leg=leg,
     )
@@ -132,12 +190,12 @@ def model_from_dict(data: dict, layout: tuple[int, int] | None = None) -> MCPM:
     ck = data.get("checks", {})
     model = replace(
         base, pitch=pitch, module=module, load=load, platform=platform,
-        gravity=_vec("gravity", data["gravity"]) if "gravity" in data else base.gravity,
-        home_pose=_vec("home_pose", data["home_pose"], 6) if "home_pose" in data
+        gravity=_vector("gravity", data["gravity"]) if "gravity" in data else base.gravity,
+        home_pose=_vector("home_pose", data["home_pose"], 6) if "home_pose" in data
         else base.home_pose,
-        max_condition=_positive("checks.max_condition", ck["max_condition"])
+        max_condition=_pos("checks.max_condition", ck["max_condition"])
         if "max_condition" in ck else base.max_condition,
-        moment_scale=_positive("checks.moment_scale", ck["moment_scale"])
+        moment_scale=_pos("checks.moment_scale", ck["moment_scale"])
         if "moment_scale" in ck else base.moment_scale,
     )
     with np.errstate(over="ignore", invalid="ignore"):
@@ -152,18 +210,26 @@ def model_from_dict(data: dict, layout: tuple[int, int] | None = None) -> MCPM:
 def load_config(path: str | Path | None, layout: tuple[int, int] | None = None) -> MCPM:
     """Read a TOML model file (``None``: the paper's model) for an optional ``(M, N)``.
 
-    The file is UTF-8 text, with or without a byte-order mark; an unreadable, binary or
-    undecodable file raises :class:`ConfigError` naming it.
+    The file is UTF-8 text, with or without a byte-order mark, read from a regular file only
+    and up to :data:`CONFIG_MAX_BYTES`; an unreadable, binary or undecodable file raises
+    :class:`ConfigError` naming it (``key`` is the file). An error of a value names the
+    file and the dotted key (``key`` is the dotted key).
     """
     if path is None:
         return model_from_dict({}, layout)
     path = Path(path)
-    text = read_text(path, lambda why: ConfigError(str(path), why))
+    text = read_text(path, lambda why: ConfigError(str(path), why), CONFIG_MAX_BYTES,
+                     "a model file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(str(path), f"malformed TOML: {err}") from err
-    return model_from_dict(data, layout)
+    try:
+        return model_from_dict(data, layout)
+    except ConfigError as err:
+        located = ConfigError(err.key, str(err).removeprefix(f"{err.key}: "))
+        located.args = (f"{path}: {err}",)
+        raise located from err
 
 
 def model_to_dict(model: MCPM) -> dict:

@@ -3,16 +3,23 @@ trajectory (docs/conventions.md, "Files")."""
 
 from __future__ import annotations
 
-import csv
 import os
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ForceFileError
-from .textfile import data_lines, read_text
+from .textfile import read_lines
+from .trajectory import VALUE_RANGES, check_ranges, csv_rows, csv_values
 
-__all__ = ["read_force_csv"]
+__all__ = ["read_force_csv", "FORCE_FILE_MAX_BYTES", "FORCE_MAX"]
+
+
+FORCE_FILE_MAX_BYTES = 16 * 2**30
+"""Size limit of a force CSV (16 GiB)."""
+FORCE_MAX = 1e12
+"""Largest magnitude of a force [N] in a force file; a value beyond it is bad input naming its
+row and column."""
 
 
 def read_force_csv(path: str | os.PathLike, labels, t: np.ndarray,
@@ -20,7 +27,8 @@ def read_force_csv(path: str | os.PathLike, labels, t: np.ndarray,
     """Leg forces ``(T, n)`` [N] from a force CSV, checked against the model and trajectory.
 
     The file is UTF-8 text, with or without a byte-order mark, with LF, CRLF or CR line ends;
-    blank lines at its end are ignored.
+    blank lines at its end are ignored. It is read in chunks, up to
+    :data:`FORCE_FILE_MAX_BYTES`, from a regular file only.
 
     Parameters
     ----------
@@ -36,19 +44,40 @@ def read_force_csv(path: str | os.PathLike, labels, t: np.ndarray,
     ------
     ForceFileError
         Naming the file and the mismatch: the leg columns (another layout, another leg
-        count), the number of rows, a time, a value that is not a finite number (row, 1-based
-        as the samples, and column), or a file that is not UTF-8 text.
+        count), the number of rows, a time, a value that is not a finite number or is beyond
+        :data:`FORCE_MAX` N (row, 1-based as the samples, and column), or a file that is not
+        a regular file of UTF-8 text within the size limit.
     """
     path = Path(path)
     labels = list(labels)
     t = np.asarray(t, dtype=float)
-    rows = _rows(path)
-    header = [h.strip() for h in rows[0]]
+
+    def fail(why, row=None, column=None):
+        return ForceFileError(why, row=row, column=column, path=path)
+
+    lines = read_lines(path, fail, FORCE_FILE_MAX_BYTES, "a force file",
+                       max_line=max(2**20, 64 * (len(labels) + 1)))
+    rows = csv_rows(lines, fail)
+    header = [h.strip() for h in next(rows)[1]]
     _check_header(path, header, labels)
-    data = rows[1:]
-    if len(data) != t.size:
-        raise ForceFileError(f"{len(data)} rows, the trajectory has {t.size} samples", path=path)
-    out = _values(path, data, header)
+    beyond = 0  # rows after the trajectory's last sample: counted for the message only
+
+    def within():
+        nonlocal beyond
+        for k, row in rows:
+            if k > t.size:
+                beyond += 1
+                continue
+            yield k, row
+
+    out = csv_values(within(), header, fail, fields="{m} values, expected {n}",
+                     number="not a finite number: {cell!r}",
+                     finite="not a finite number: {cell!r}", max_rows=t.size)
+    if out.shape[0] + beyond != t.size:
+        raise ForceFileError(f"{out.shape[0] + beyond} rows, the trajectory has {t.size} "
+                             f"samples", path=path)
+    check_ranges(out, header, {"t": VALUE_RANGES["t"], **{lab: (FORCE_MAX, "N")
+                                                          for lab in labels}}, fail)
     span = max(float(t[-1] - t[0]), 1.0) if t.size > 1 else 1.0
     dt = np.abs(out[:, 0] - t)
     if dt.max() > rtol * span:
@@ -57,17 +86,6 @@ def read_force_csv(path: str | os.PathLike, labels, t: np.ndarray,
                              f"{t[r]:.10g} s (another time base?)", row=r + 1, column="t",
                              path=path)
     return out[:, 1:]
-
-
-def _rows(path: Path) -> list[list[str]]:
-    """The CSV rows of the file, trailing blank lines left out."""
-    lines = data_lines(read_text(path, lambda why: ForceFileError(why, path=path)))
-    if not lines or not lines[0].strip():
-        raise ForceFileError("empty file", path=path)
-    try:
-        return list(csv.reader(lines))
-    except csv.Error as err:
-        raise ForceFileError(f"not a CSV file ({err})", path=path) from err
 
 
 def _check_header(path: Path, header: list[str], labels: list[str]) -> None:
@@ -83,23 +101,3 @@ def _check_header(path: Path, header: list[str], labels: list[str]) -> None:
     k = next(i for i, (a, b) in enumerate(zip(cols, labels, strict=True)) if a != b)
     raise ForceFileError(f"leg column {k + 1} is {cols[k]!r}, the model's is {labels[k]!r} "
                          f"(another layout?)", column=cols[k], path=path)
-
-
-def _values(path: Path, data: list[list[str]], header: list[str]) -> np.ndarray:
-    out = np.empty((len(data), len(header)))
-    for r, row in enumerate(data):
-        if not any(c.strip() for c in row):
-            raise ForceFileError("empty line inside the data", row=r + 1, path=path)
-        if len(row) != len(header):
-            raise ForceFileError(f"{len(row)} values, expected {len(header)}", row=r + 1,
-                                 path=path)
-        for c, text in enumerate(row):
-            try:
-                v = float(text)
-            except ValueError:
-                v = np.nan
-            if not np.isfinite(v):
-                raise ForceFileError(f"not a finite number: {text!r}", row=r + 1,
-                                     column=header[c], path=path)
-            out[r, c] = v
-    return out

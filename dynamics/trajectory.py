@@ -14,14 +14,14 @@ from __future__ import annotations
 import csv
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import TrajectoryError
-from .textfile import data_lines, read_text, write_text_atomic
+from .textfile import read_lines, write_text_atomic
 
 __all__ = [
     "Trajectory",
@@ -31,6 +31,9 @@ __all__ = [
     "from_samples",
     "read_trajectory_csv",
     "write_trajectory_csv",
+    "TRAJECTORY_MAX_BYTES",
+    "MAX_SAMPLES",
+    "VALUE_RANGES",
 ]
 
 POSE_COLUMNS = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
@@ -157,24 +160,121 @@ def from_samples(t, q) -> Trajectory:
     return Trajectory(t, q, _spline_derivative(t, q, 1, _D1), _spline_derivative(t, q, 2, _D2))
 
 
+TRAJECTORY_MAX_BYTES = 8 * 2**30
+"""Size limit of a trajectory CSV (8 GiB): 10 million samples with all 19 columns at
+``repr`` precision take about 4 GB."""
+MAX_SAMPLES = 10_000_000
+"""Most samples of a trajectory read from a file or resampled (``mcpm trajectory
+--samples``)."""
+_UNITS = ("m", "m", "m", "rad", "rad", "rad")
+VALUE_RANGES = {
+    "t": (1e12, "s"),
+    **{c: (1e3, u) for c, u in zip(POSE_COLUMNS, _UNITS, strict=True)},
+    **{c: (1e6, f"{u}/s") for c, u in zip(_D1, _UNITS, strict=True)},
+    **{c: (1e9, f"{u}/s²") for c, u in zip(_D2, _UNITS, strict=True)},
+}
+"""Largest magnitude of each column of a trajectory CSV, with its unit: times 1e12 s,
+positions 1e3 m, angles 1e3 rad, first derivatives 1e6 per s, second derivatives 1e9 per s².
+A value beyond it is bad input naming its row and column."""
+
+_BLOCK_ROWS = 65536
+
+
+def csv_rows(lines: Iterable[str], fail) -> Iterator[tuple[int, list[str]]]:
+    """``(0, header)``, then ``(k, row)`` for data row ``k`` (1-based) of CSV ``lines``.
+
+    Blank lines at the end are ignored; one before a data row is an error naming its row.
+    ``fail(reason, row=None)`` makes the exception raised (``"empty file"``, ``"not a CSV
+    file (...)"``, ``"empty line inside the data"``).
+    """
+    reader = csv.reader(lines)
+    try:
+        header = next(reader, None)
+        if header is None or not any(c.strip() for c in header):
+            raise fail("empty file")
+        yield 0, header
+        blank = None  # the first of the blank rows seen since the last data row
+        for k, row in enumerate(reader, start=1):
+            if not any(c.strip() for c in row):
+                blank = k if blank is None else blank
+                continue
+            if blank is not None:
+                raise fail("empty line inside the data", row=blank)
+            yield k, row
+    except csv.Error as err:
+        raise fail(f"not a CSV file ({err})") from err
+
+
+def csv_values(rows: Iterable[tuple[int, list[str]]], header: Sequence[str], fail,
+               fields: str = "expected {n} fields, got {m}",
+               number: str = "not a number: {cell!r}",
+               finite: str = "value is NaN or inf", max_rows: int | None = None,
+               too_many: str = "more than {max_rows:,} rows") -> np.ndarray:
+    """The data rows of :func:`csv_rows` as a ``(T, len(header))`` float array, filled block
+    by block. ``fail(reason, row=, column=)`` makes the exception; ``fields``, ``number``,
+    ``finite`` and ``too_many`` are the reasons (formatted with ``n``, ``m``, ``cell`` and
+    ``max_rows``) of a row with the wrong number of fields, a cell that is not a number, one
+    that is NaN or inf, and a row beyond ``max_rows``."""
+    n = len(header)
+    blocks, block, i = [], np.empty((min(_BLOCK_ROWS, max_rows or _BLOCK_ROWS) + 1, n)), 0
+    for k, row in rows:
+        if max_rows is not None and k > max_rows:
+            raise fail(too_many.format(max_rows=max_rows), row=k)
+        if len(row) != n:
+            raise fail(fields.format(n=n, m=len(row)), row=k)
+        try:
+            values = [float(c) for c in row]
+        except ValueError:
+            values = None
+        if values is None or not all(map(math.isfinite, values)):
+            for c, cell in enumerate(row):
+                try:
+                    v = float(cell)
+                except ValueError:
+                    raise fail(number.format(cell=cell), row=k, column=header[c]) from None
+                if not math.isfinite(v):
+                    raise fail(finite.format(cell=cell), row=k, column=header[c])
+        block[i] = values
+        i += 1
+        if i == block.shape[0]:
+            blocks.append(block)
+            block, i = np.empty((_BLOCK_ROWS, n)), 0
+    blocks.append(block[:i])
+    return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+
+
+def check_ranges(data: np.ndarray, header: Sequence[str], ranges: dict, fail) -> None:
+    """Raise ``fail(reason, row=, column=)`` at the first value (row by row) whose magnitude
+    exceeds its column's ``ranges[column] = (limit, unit)``."""
+    limits = np.array([ranges.get(h, (np.inf, ""))[0] for h in header])
+    bad = np.abs(data) > limits
+    if bad.any():
+        r, c = (int(v) for v in np.argwhere(bad)[0])
+        limit, unit = ranges[header[c]]
+        raise fail(f"{data[r, c]:g} {unit} is beyond the physical range of the column, "
+                   f"|{header[c]}| <= {limit:g} {unit}", row=r + 1, column=header[c])
+
+
 def read_trajectory_csv(path: str | os.PathLike) -> Trajectory:
     """Read a trajectory CSV (docs/conventions.md).
 
     The file is UTF-8 text, with or without a byte-order mark, with LF, CRLF or CR line ends;
-    blank lines at its end are ignored. Errors name the file, the data row (1-based, the
-    header excluded: row ``k`` is sample ``k``) and the column.
+    blank lines at its end are ignored. It is read in chunks, up to
+    :data:`TRAJECTORY_MAX_BYTES`, from a regular file only. Errors name the file, the data
+    row (1-based, the header excluded: row ``k`` is sample ``k``) and the column; a value
+    beyond :data:`VALUE_RANGES` is one.
     """
     path = Path(path)
-    lines = data_lines(read_text(path, lambda why: TrajectoryError(why, path=path)))
-    if not lines or not lines[0].strip():
-        raise TrajectoryError("empty file", path=path)
-    try:
-        rows = list(csv.reader(lines))
-    except csv.Error as err:
-        raise TrajectoryError(f"not a CSV file ({err})", path=path) from err
-    header = [h.strip() for h in rows[0]]
+
+    def fail(why, row=None, column=None):
+        return TrajectoryError(why, row=row, column=column, path=path)
+
+    rows = csv_rows(read_lines(path, fail, TRAJECTORY_MAX_BYTES, "a trajectory file"), fail)
+    header = [h.strip() for h in next(rows)[1]]
     extra = _check_header(path, header)
-    data = _parse_rows(path, rows[1:], header)
+    data = csv_values(rows, header, fail, max_rows=MAX_SAMPLES,
+                      too_many="more than {max_rows:,} samples, the limit of a trajectory")
+    check_ranges(data, header, VALUE_RANGES, fail)
     return _from_columns(path, data, extra)
 
 
@@ -189,29 +289,6 @@ def _check_header(path: Path, header: list[str]) -> list[str]:
         raise TrajectoryError(f"header: after the pose columns expect none, {','.join(_D1)} "
                               f"or both derivative groups; got {','.join(extra)}", path=path)
     return extra
-
-
-def _parse_rows(path: Path, rows: list[list[str]], header: list[str]) -> np.ndarray:
-    """The data rows as floats, ``(T, len(header))``; errors name the row and the column."""
-    data = np.empty((len(rows), len(header)))
-    for r, row in enumerate(rows, start=1):
-        if not any(c.strip() for c in row):
-            raise TrajectoryError("empty line inside the data", row=r, path=path)
-        if len(row) != len(header):
-            raise TrajectoryError(f"expected {len(header)} fields, got {len(row)}", row=r,
-                                  path=path)
-        for c, cell in enumerate(row):
-            try:
-                data[r - 1, c] = float(cell)
-            except ValueError as err:
-                raise TrajectoryError(f"not a number: {cell!r}", row=r, column=header[c],
-                                      path=path) from err
-    bad = ~np.isfinite(data)
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        raise TrajectoryError("value is NaN or inf", row=int(r) + 1, column=header[c],
-                              path=path)
-    return data
 
 
 def _from_columns(path: Path, data: np.ndarray, extra: list[str]) -> Trajectory:
@@ -268,10 +345,16 @@ def write_csv_atomic(path: str | os.PathLike, header: Sequence[str], data: np.nd
 
     The file gets the mode ``open()`` would give it (:func:`dynamics.textfile.write_text_atomic`).
     """
+    write_text_atomic(path, csv_writer(header, data))
+
+
+def csv_writer(header: Sequence[str], data: np.ndarray):
+    """A function that writes ``header`` and the rows of ``data`` (``repr``-exact floats) as
+    CSV to the text stream it is given (:meth:`dynamics.textfile.StagedFiles.write`)."""
     def write(fh) -> None:
         fh.write(",".join(header) + "\n")
         for row in data:
             fh.write(",".join(repr(float(v)) if math.isfinite(v) else "nan" for v in row))
             fh.write("\n")
 
-    write_text_atomic(path, write)
+    return write
