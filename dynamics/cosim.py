@@ -38,6 +38,7 @@ __all__ = [
     "CosimSettings",
     "CosimTolerances",
     "CosimResult",
+    "DivergenceError",
     "OpenLoopResult",
     "cosimulate",
     "open_loop",
@@ -129,6 +130,9 @@ class CosimResult:
     wall_time : float [s]
     settings : CosimSettings
     tolerances : CosimTolerances
+    diverged : str or None
+        Why the run stopped early (the simulation diverged before a sample), ``None`` for a
+        run over every sample. A diverged run holds the samples before that one.
     """
 
     t: np.ndarray
@@ -144,6 +148,7 @@ class CosimResult:
     wall_time: float
     settings: CosimSettings
     tolerances: CosimTolerances = field(default_factory=CosimTolerances)
+    diverged: str | None = None
 
     @property
     def force_error(self) -> np.ndarray:
@@ -153,7 +158,9 @@ class CosimResult:
     def failures(self) -> list[str]:
         """One message per tolerance the run misses (empty: the allocation is confirmed)."""
         tol, s = self.tolerances, self.summary()
-        out = []
+        out = [self.diverged] if self.diverged else []
+        if not self.t.size:
+            return out
         if s["max_position_error_m"] > tol.position:
             out.append(f"position error {s['max_position_error_m']:.3g} m exceeds "
                        f"{tol.position:g} m")
@@ -177,7 +184,16 @@ class CosimResult:
         return not self.failures()
 
     def summary(self) -> dict:
-        """The errors and the settings, as JSON-ready data."""
+        """The errors and the settings, as JSON-ready data (an error is ``None`` when no
+        sample was reached; ``diverged`` says why a run stopped early)."""
+        if not self.t.size:
+            return {"samples": 0, "duration_s": 0.0, "motion_legs": list(self.labels),
+                    "max_position_error_m": None, "max_attitude_error_rad": None,
+                    "force_scale_N": self.force_scale, "force_error_max_N": None,
+                    "force_error_rms_N": None, "force_error_max_relative": None,
+                    "force_error_rms_relative": None, "force_error_worst_t_s": None,
+                    "wall_time_s": self.wall_time, "diverged": self.diverged,
+                    "settings": asdict(self.settings), "tolerances": asdict(self.tolerances)}
         err = self.force_error
         absmax = np.abs(err).max(axis=0)
         t_worst = self.t[int(np.unravel_index(np.argmax(np.abs(err)), err.shape)[0])]
@@ -196,6 +212,7 @@ class CosimResult:
             "force_error_rms_relative": rms / self.force_scale,
             "force_error_worst_t_s": float(t_worst),
             "wall_time_s": self.wall_time,
+            "diverged": self.diverged,
             "settings": asdict(self.settings),
             "tolerances": asdict(self.tolerances),
         }
@@ -218,6 +235,9 @@ class OpenLoopResult:
     predicted_rate : float [1/s]
         The largest growth rate of the linearised model under fixed leg forces.
     wall_time : float [s]
+    diverged : str or None
+        Why the run stopped before the drift passed the limit or the trajectory ended (the
+        simulation diverged), else ``None``.
     """
 
     t: np.ndarray
@@ -227,12 +247,31 @@ class OpenLoopResult:
     growth_rate: float
     predicted_rate: float
     wall_time: float
+    diverged: str | None = None
 
     def summary(self) -> dict:
         """JSON-ready figures."""
         return {"drift_limit_m": self.drift_limit, "drift_time_s": self.drift_time,
                 "growth_rate_per_s": self.growth_rate,
-                "predicted_rate_per_s": self.predicted_rate, "wall_time_s": self.wall_time}
+                "predicted_rate_per_s": self.predicted_rate, "wall_time_s": self.wall_time,
+                "diverged": self.diverged}
+
+
+class DivergenceError(SimulationError):
+    """The co-simulation diverged: MuJoCo flagged its state as unstable, or the pose is not
+    finite, before a sample.
+
+    Attributes
+    ----------
+    result : CosimResult or OpenLoopResult
+        The run up to the last sample (step) reached, with ``diverged`` saying where it
+        stopped: the report of the run (``dynamics.cosim_report.write_cosim`` or
+        ``write_open_loop`` writes it).
+    """
+
+    def __init__(self, message: str, result: CosimResult):
+        self.result = result
+        super().__init__(message)
 
 
 # ------------------------------------------------------------------ inputs
@@ -454,7 +493,10 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
     ------
     CosimError
         Bad forces (shape, non-finite), not exactly six motion legs, or an ill-conditioned
-        motion Jacobian; or the simulation diverged.
+        motion Jacobian.
+    DivergenceError
+        The simulation diverged (a :class:`~dynamics.errors.SimulationError`); its
+        ``result`` holds the samples before, for the report.
     """
     import mujoco
 
@@ -524,8 +566,10 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
             d.ctrl[:] = F[i, mm.force_legs]
         mujoco.mj_forward(m, d)
         if _unstable(d) or not (np.isfinite(d.qpos).all() and abs(d.time - traj.t[i]) < 1e-6):
-            raise SimulationError(f"the simulation diverged before sample {i + 1} "
-                                  f"(t = {traj.t[i]:g} s)")
+            why = f"the simulation diverged before sample {i + 1} (t = {traj.t[i]:g} s)"
+            result = _result(model, traj, F, legs, i, pose, pos_err, att_err, f_sim,
+                             time.perf_counter() - t0, settings, tolerances, why)
+            raise DivergenceError(why, result)
         pose[i], R = _pose_from(d.qpos)
         pos_err[i] = float(np.linalg.norm(d.qpos[:3] - qr[i, :3]))
         att_err[i] = _attitude_error(R, R_ref[i])
@@ -533,11 +577,20 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
         if progress is not None:
             progress(i + 1, len(traj))
     wall = time.perf_counter() - t0
-    labels = tuple(model.leg_labels[k] for k in legs)
     _log.info("co-simulation: %d samples in %.1f s", len(traj), wall)
-    return CosimResult(traj.t.copy(), pose, qr.copy(), pos_err, att_err, legs, labels, f_sim,
-                       F[:, legs].copy(), float(max(np.abs(F).max(), 1.0)), wall, settings,
-                       tolerances)
+    return _result(model, traj, F, legs, len(traj), pose, pos_err, att_err, f_sim, wall,
+                   settings, tolerances)
+
+
+def _result(model, traj, F, legs, k, pose, pos_err, att_err, f_sim, wall, settings,
+            tolerances, diverged=None) -> CosimResult:
+    """The result of the first ``k`` samples."""
+    labels = tuple(model.leg_labels[j] for j in legs)
+    return CosimResult(traj.t[:k].copy(), pose[:k].copy(), traj.q[:k].copy(),
+                       pos_err[:k].copy(), att_err[:k].copy(), legs, labels,
+                       f_sim[:k].copy(), F[:k, legs].copy(),
+                       float(max(np.abs(F).max(), 1.0)), wall, settings, tolerances,
+                       diverged)
 
 
 # ------------------------------------------------------------------ open loop
@@ -575,7 +628,8 @@ def open_loop(model, traj, forces, *, drift_limit: float = 1e-3,
     the position of ``P`` drifts by ``drift_limit`` [m] from the trajectory.
 
     Returns the drift history, the time it took, its fitted growth rate and the rate the
-    linearised model predicts (:func:`predicted_growth_rate`).
+    linearised model predicts (:func:`predicted_growth_rate`). A diverged simulation raises
+    :class:`DivergenceError` holding the result up to the last step reached.
     """
     import mujoco
 
@@ -600,24 +654,28 @@ def open_loop(model, traj, forces, *, drift_limit: float = 1e-3,
     _set_state(mm, d, model, leg_kinematics(model, first, check=False))
     d.time = traj.t[0]
     ts, drift = [], []
-    drift_time = None
+    drift_time = diverged = None
     for j in range(n_steps):
         d.ctrl[:] = ctrl[j]
         mujoco.mj_step(m, d)
         e = float(np.linalg.norm(d.qpos[:3] - q_ref[j, :3]))
         if _unstable(d) or not np.isfinite(e):
-            raise SimulationError(f"the open-loop simulation diverged at t = {d.time:g} s")
+            diverged = f"the open-loop simulation diverged at t = {d.time:g} s"
+            break
         ts.append(d.time - traj.t[0])
         drift.append(e)
         if e > drift_limit:
             drift_time = float(d.time - traj.t[0])
             break
     ts, drift = np.array(ts), np.array(drift)
-    band = (drift > 0.1 * min(drift_limit, drift.max())) & (drift > 0)
+    band = (drift > 0.1 * min(drift_limit, drift.max(initial=0.0))) & (drift > 0)
     if band.sum() >= 3:
         growth = float(np.polyfit(ts[band], np.log(drift[band]), 1)[0])
     else:
         growth = float("nan")
     predicted = predicted_growth_rate(model, traj, F, 0)
-    return OpenLoopResult(ts, drift, drift_limit, drift_time, growth, predicted,
-                          time.perf_counter() - t0)
+    result = OpenLoopResult(ts, drift, drift_limit, drift_time, growth, predicted,
+                            time.perf_counter() - t0, diverged)
+    if diverged:
+        raise DivergenceError(diverged, result)
+    return result

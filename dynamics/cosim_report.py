@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .textfile import write_text_atomic
-from .trajectory import POSE_COLUMNS, write_csv_atomic
+from .textfile import write_files, write_text_atomic
+from .trajectory import POSE_COLUMNS, csv_writer
 
 __all__ = ["write_cosim", "write_open_loop", "COSIM_FILES", "OPEN_LOOP_FILES"]
 
@@ -28,7 +28,22 @@ def _plt():
 
 
 def _write_json(path: Path, data: dict) -> None:
-    write_text_atomic(path, json.dumps(data, indent=2) + "\n")
+    write_text_atomic(path, _json_text(data))
+
+
+def _json_text(data: dict) -> str:
+    return json.dumps(data, indent=2) + "\n"
+
+
+def _png(fig):
+    """A writer of ``fig`` as PNG to a binary stream (the figure is closed after)."""
+    def write(fh) -> None:
+        try:
+            fig.savefig(fh, format="png", dpi=110)
+        finally:
+            _plt().close(fig)
+
+    return write
 
 
 def write_cosim(result, out_dir: str | os.PathLike, source: str = "",
@@ -37,10 +52,13 @@ def write_cosim(result, out_dir: str | os.PathLike, source: str = "",
     (simulated pose against the trajectory, Fig 6) and ``fig_<prefix>_forces.png`` (the
     motion-driven legs' forces against the allocated ones, Fig 7) into ``out_dir``.
 
-    ``source`` says where the forces came from (recorded in the JSON).
+    ``source`` says where the forces came from (recorded in the JSON). A diverged run
+    (``result.diverged``) is reported over the samples it reached, and its JSON states the
+    divergence in ``diverged`` and ``failures``. Every file is written or none: the folder
+    (created with its parents when missing) is removed again if it was created here and a
+    write fails.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     header = ["t", *POSE_COLUMNS, *(f"{c}_ref" for c in POSE_COLUMNS), "position_error",
               "attitude_error"]
     for lab in result.labels:
@@ -52,18 +70,19 @@ def write_cosim(result, out_dir: str | os.PathLike, source: str = "",
                             result.attitude_error, forces])
     paths = [out / f"{prefix}.csv", out / f"{prefix}.json", out / f"fig_{prefix}_pose.png",
              out / f"fig_{prefix}_forces.png"]
-    write_csv_atomic(paths[0], header, data)
     summary = {"source": source, **result.summary(), "passed": result.passed,
                "failures": result.failures()}
-    _write_json(paths[1], summary)
-    _pose_figure(result, paths[2])
-    _force_figure(result, paths[3])
+    with write_files(out) as files:
+        files.write(paths[0], csv_writer(header, data))
+        files.write(paths[1], _json_text(summary))
+        files.write(paths[2], _png(_pose_figure(result)), binary=True)
+        files.write(paths[3], _png(_force_figure(result)), binary=True)
     return paths
 
 
-def _six_panels(t, ref, sim, err, titles, err_label, labels, suptitle, path: Path) -> None:
+def _six_panels(t, ref, sim, err, titles, err_label, labels, suptitle):
     """2 x 3 panels: ``ref`` (wide grey) and ``sim`` (dashed) of each column, and ``err`` on
-    a red twin axis; ``labels`` names the two curves."""
+    a red twin axis; ``labels`` names the two curves. Returns the figure."""
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
     for i, ax in enumerate(axes.ravel()):
@@ -80,40 +99,44 @@ def _six_panels(t, ref, sim, err, titles, err_label, labels, suptitle, path: Pat
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(suptitle, fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
-def _pose_figure(result, path: Path) -> None:
+def _diverged(result) -> str:
+    """The title line of a diverged run ("" for a complete one)."""
+    return f"\n{result.diverged[0].upper()}{result.diverged[1:]}" if result.diverged else ""
+
+
+def _pose_figure(result):
     units = ("mm", "mm", "mm", "mrad", "mrad", "mrad")
     s = result.summary()
-    _six_panels(result.t, 1e3 * result.pose_ref, 1e3 * result.pose,
-                1e6 * (result.pose - result.pose_ref),
-                [f"{c} [{u}]" for c, u in zip(POSE_COLUMNS, units, strict=True)],
-                lambda i: f"error [{'µm' if i < 3 else 'µrad'}]", ("trajectory", "MuJoCo"),
-                f"Simulated pose against the trajectory: max position error "
-                f"{s['max_position_error_m'] * 1e6:.2f} µm, attitude "
-                f"{s['max_attitude_error_rad'] * 1e6:.2f} µrad", path)
+    what = (f": max position error {s['max_position_error_m'] * 1e6:.2f} µm, attitude "
+            f"{s['max_attitude_error_rad'] * 1e6:.2f} µrad" if result.t.size else "")
+    return _six_panels(result.t, 1e3 * result.pose_ref, 1e3 * result.pose,
+                       1e6 * (result.pose - result.pose_ref),
+                       [f"{c} [{u}]" for c, u in zip(POSE_COLUMNS, units, strict=True)],
+                       lambda i: f"error [{'µm' if i < 3 else 'µrad'}]",
+                       ("trajectory", "MuJoCo"),
+                       f"Simulated pose against the trajectory{what}{_diverged(result)}")
 
 
-def _force_figure(result, path: Path) -> None:
+def _force_figure(result):
     s = result.summary()
-    _six_panels(result.t, result.forces_alloc, result.forces_sim, result.force_error,
-                [f"{lab} [N]" for lab in result.labels], lambda i: "error [N]",
-                ("allocated", "MuJoCo (motion-driven)"),
-                f"Motion-driven legs: forces MuJoCo needs against the allocated ones "
-                f"(max error {max(s['force_error_max_N']):.3g} N = "
-                f"{100 * s['force_error_max_relative']:.3f} % of max |F|)", path)
+    what = (f" (max error {max(s['force_error_max_N']):.3g} N = "
+            f"{100 * s['force_error_max_relative']:.3f} % of max |F|)" if result.t.size else "")
+    return _six_panels(result.t, result.forces_alloc, result.forces_sim, result.force_error,
+                       [f"{lab} [N]" for lab in result.labels], lambda i: "error [N]",
+                       ("allocated", "MuJoCo (motion-driven)"),
+                       f"Motion-driven legs: forces MuJoCo needs against the allocated "
+                       f"ones{what}{_diverged(result)}")
 
 
 def write_open_loop(result, out_dir: str | os.PathLike, source: str = "",
                     prefix: str = "open_loop") -> list[Path]:
-    """Write ``<prefix>.csv`` (time, drift), ``<prefix>.json`` and ``fig_<prefix>.png``."""
+    """Write ``<prefix>.csv`` (time, drift), ``<prefix>.json`` and ``fig_<prefix>.png``
+    (every file or none, as :func:`write_cosim`)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{prefix}.csv", out / f"{prefix}.json", out / f"fig_{prefix}.png"]
-    write_csv_atomic(paths[0], ["t", "drift"], np.column_stack([result.t, result.drift]))
-    _write_json(paths[1], {"source": source, **result.summary()})
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     ok = result.drift > 0
@@ -127,10 +150,17 @@ def write_open_loop(result, out_dir: str | os.PathLike, source: str = "",
     ax.axhline(result.drift_limit, color="0.5", lw=0.8)
     ax.set_xlabel("t from the first sample [s]")
     ax.set_ylabel("position drift of P [m]")
-    ax.set_title(f"Open loop: growth {result.growth_rate:.2f} /s", fontsize=11)
+    ax.set_title(f"Open loop: growth {result.growth_rate:.2f} /s{_diverged(result)}",
+                 fontsize=11)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(paths[2], dpi=110)
-    plt.close(fig)
+    try:
+        with write_files(out) as files:
+            files.write(paths[0], csv_writer(["t", "drift"],
+                                             np.column_stack([result.t, result.drift])))
+            files.write(paths[1], _json_text({"source": source, **result.summary()}))
+            files.write(paths[2], _png(fig), binary=True)
+    finally:
+        plt.close(fig)
     return paths
