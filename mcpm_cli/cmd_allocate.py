@@ -18,7 +18,8 @@ from .common import (
     announce_compilation,
     build_problem,
     check_output_file,
-    rate_usage,
+    input_files,
+    option_usage,
     uses_banded_ipm,
 )
 
@@ -34,21 +35,23 @@ def add_parser(sub):
     p.add_argument("--upper", help="upper force bound [N], scalar or per leg")
     p.add_argument("--leg-max-mutation", help="per-leg mutation bound [N] (any method), "
                    "scalar or per leg")
-    p.add_argument("--out", required=True, metavar="FILE", help="force CSV to write")
+    p.add_argument("--out", required=True, metavar="FILE", help="force CSV to write (a "
+                   "regular file, or a symbolic link to one, written through it; not an "
+                   "input of the command)")
     p.add_argument("--quiet", action="store_true", help="no summary")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     kw = allocation_kwargs(args, args.method)
-    check_output_file(args.out)
+    check_output_file(args.out, inputs=input_files(args))
     if uses_banded_ipm(args.method, kw):
         announce_compilation()
     problem, dyn, times = build_problem(args, args.lower, args.upper, args.leg_max_mutation)
     try:
         res = allocate(problem, args.method, **kw)  # progress bars on a usable terminal
     except InvalidProblemError as err:
-        raise rate_usage(err) from err
+        raise option_usage(err) from err
     data = np.column_stack([problem.t, res.forces])
     write_csv_atomic(args.out, ["t", *dyn.labels], data)
     if not args.quiet:

@@ -5,8 +5,9 @@ allocation options given inline (default: the exact penalty allocation, w = 500,
 horizon). Six legs, those of ``--motion-module`` (default: the last module), follow the
 inverse-kinematics motion; the others are driven by the forces. Writes ``cosim.csv``,
 ``cosim.json`` and the figures ``fig_cosim_pose.png`` and ``fig_cosim_forces.png`` into
-``--out DIR``. Exit 1 if the simulation misses a tolerance (the files are still written: they
-are the report). ``--open-loop`` drives every leg by force and reports how fast the platform
+``--out DIR``. Exit 1 if the simulation misses a tolerance or diverges (the files are still
+written: they are the report; a diverged run's covers the samples it reached and states the
+divergence). ``--open-loop`` drives every leg by force and reports how fast the platform
 leaves the path.
 """
 
@@ -17,6 +18,7 @@ from pathlib import Path
 
 from .common import (
     METHOD_CHOICES,
+    TIMESTEP_RANGE,
     UsageError,
     add_allocation_arguments,
     add_model_arguments,
@@ -24,12 +26,15 @@ from .common import (
     build_problem,
     check_output_dir,
     error,
-    number,
+    input_files,
+    option_type,
+    option_usage,
 )
 
 __all__ = ["add_parser", "run"]
 
-_ALLOCATION_OPTIONS = ("method", "w", "horizon", "optimizer", "seed", "max_mutation", "solver")
+_ALLOCATION_OPTIONS = ("method", "w", "horizon", "optimizer", "seed", "particles", "iterations",
+                       "max_mutation", "solver", "gap")
 
 
 def add_parser(sub):
@@ -44,14 +49,16 @@ def add_parser(sub):
     p.add_argument("--motion-module", metavar="IJ", help="motion-driven module: row and "
                    "column, e.g. 12, or 1.10 on a layout with 10 or more rows or columns "
                    "(default: the last one)")
-    p.add_argument("--timestep", type=number(0.0, strict=True), default=1e-3,
-                   help="integrator step [s] (default 0.001)")
+    p.add_argument("--timestep", type=option_type("--timestep"), default=1e-3,
+                   help=f"integrator step [s] (default 0.001; {TIMESTEP_RANGE[0]:g} to "
+                   f"{TIMESTEP_RANGE[1]:g})")
     p.add_argument("--open-loop", action="store_true", help="drive every leg by force and "
                    "stop once the platform drifts by --drift")
-    p.add_argument("--drift", type=number(0.0, strict=True), default=None, metavar="M",
+    p.add_argument("--drift", type=option_type("--drift"), default=None, metavar="M",
                    help="open-loop drift limit [m] (--open-loop; default 0.001)")
     p.add_argument("--out", default="mcpm-cosim", metavar="DIR",
-                   help="output folder (default: ./mcpm-cosim)")
+                   help="output folder, created if missing (default: ./mcpm-cosim); checked "
+                   "before any work")
     p.set_defaults(func=run)
 
 
@@ -67,7 +74,10 @@ def _check_options(args) -> None:
     if args.motion_module is not None and args.open_loop:
         raise UsageError("--motion-module does not apply to --open-loop (every leg is driven "
                          "by force)")
-    check_output_dir(args.out)
+    from dynamics.cosim_report import COSIM_FILES, OPEN_LOOP_FILES
+
+    check_output_dir(args.out, files=OPEN_LOOP_FILES if args.open_loop else COSIM_FILES,
+                     inputs=input_files(args))
 
 
 def _motion_module(model, text: str | None):
@@ -93,11 +103,14 @@ def _forces(args, model, traj, problem):
         from dynamics.forcefile import read_force_csv
 
         return read_force_csv(args.forces, model.leg_labels, traj.t), f"file {args.forces}"
-    from allocator import allocate
+    from allocator import InvalidProblemError, allocate
 
     method = args.method or "penalty"
     kw = allocation_kwargs(args, method, w_default=500.0)
-    res = allocate(problem, method, **kw)  # progress bars on a usable terminal
+    try:
+        res = allocate(problem, method, **kw)  # progress bars on a usable terminal
+    except InvalidProblemError as err:
+        raise option_usage(err) from err
     what = f"{method}" + (f", w = {kw['w']:g}, horizon {kw['horizon']}, "
                           f"{kw.get('optimizer', 'exact')}" if "w" in kw else "")
     return res.forces, f"allocation: {what}"
@@ -105,7 +118,7 @@ def _forces(args, model, traj, problem):
 
 def run(args) -> int:
     from dynamics import paper_trajectory, read_trajectory_csv
-    from dynamics.cosim import CosimSettings, cosimulate, open_loop
+    from dynamics.cosim import CosimSettings, DivergenceError, cosimulate, open_loop
     from dynamics.cosim_report import write_cosim, write_open_loop
 
     from .common import build_model
@@ -122,25 +135,41 @@ def run(args) -> int:
     out = Path(args.out)
     if args.open_loop:
         drift = 1e-3 if args.drift is None else args.drift
-        res = open_loop(model, traj, forces, drift_limit=drift, settings=settings)
+        try:
+            res = open_loop(model, traj, forces, drift_limit=drift, settings=settings)
+        except DivergenceError as err:
+            write_open_loop(err.result, out, source)
+            print(f"wrote    {out}", file=sys.stderr)
+            error(f"{err}; the report is in {out}")
+            return 1
         write_open_loop(res, out, source)
         when = "never" if res.drift_time is None else f"after {res.drift_time:.3f} s"
         print(f"open loop: drift passed {drift:g} m {when}; growth {res.growth_rate:.3f} /s "
               f"(linearised model: {res.predicted_rate:.3f} /s)")
         print(f"wrote    {out}", file=sys.stderr)
         return 0
-    res = cosimulate(model, traj, forces, module, settings=settings,
-                     progress=_progress(len(traj)))
+    progress = _progress(len(traj))
+    try:
+        res = cosimulate(model, traj, forces, module, settings=settings, progress=progress)
+    except DivergenceError as err:
+        res = err.result
+    finally:
+        if progress is not None:
+            progress.close()
     write_cosim(res, out, source)
-    s = res.summary()
     print(f"forces   {source}")
-    print(f"motion   {', '.join(res.labels)}; {s['samples']} samples, {s['duration_s']:.1f} s "
-          f"simulated in {s['wall_time_s']:.1f} s")
-    print(f"pose     max error {s['max_position_error_m'] * 1e6:.3f} µm, "
-          f"{s['max_attitude_error_rad'] * 1e6:.3f} µrad")
-    print(f"forces   max error {max(s['force_error_max_N']):.4g} N "
-          f"({100 * s['force_error_max_relative']:.4f} % of max |F| = {s['force_scale_N']:.1f} "
-          f"N), RMS {100 * s['force_error_rms_relative']:.4f} %")
+    if res.diverged:
+        print(f"motion   {', '.join(res.labels)}; {res.t.size} of {len(traj)} samples before "
+              f"the simulation diverged")
+    else:
+        s = res.summary()
+        print(f"motion   {', '.join(res.labels)}; {s['samples']} samples, "
+              f"{s['duration_s']:.1f} s simulated in {s['wall_time_s']:.1f} s")
+        print(f"pose     max error {s['max_position_error_m'] * 1e6:.3f} µm, "
+              f"{s['max_attitude_error_rad'] * 1e6:.3f} µrad")
+        print(f"forces   max error {max(s['force_error_max_N']):.4g} N "
+              f"({100 * s['force_error_max_relative']:.4f} % of max |F| = "
+              f"{s['force_scale_N']:.1f} N), RMS {100 * s['force_error_rms_relative']:.4f} %")
     print(f"wrote    {out}", file=sys.stderr)
     fails = res.failures()
     if fails:
@@ -150,7 +179,8 @@ def run(args) -> int:
 
 
 def _progress(total: int):
-    """A tqdm bar over the samples on a usable terminal, else ``None``."""
+    """A tqdm bar over the samples on a usable terminal (a callable with ``close``), else
+    ``None``."""
     from allocator.progress import usable_terminal
 
     if not usable_terminal(sys.stderr):
@@ -164,4 +194,5 @@ def _progress(total: int):
         if done == _total:
             bar.close()
 
+    update.close = bar.close  # idempotent: also ends a run that stops early
     return update

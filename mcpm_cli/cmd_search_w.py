@@ -23,7 +23,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``search-w`` on an ``argparse`` sub-parser collection; sets ``func=run``."""
     from allocator.api import W_MAX
 
-    from .common import add_model_arguments, count, number
+    from .common import add_model_arguments, add_pso_arguments, option_type
 
     p = subparsers.add_parser(
         "search-w",
@@ -34,27 +34,27 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     limit = p.add_mutually_exclusive_group(required=True)
     limit.add_argument(
         "--max-mutation",
-        type=number(0.0, strict=True),
+        type=option_type("--max-mutation"),
         metavar="K",
         help="largest tolerable force mutation K [N per sample]",
     )
     limit.add_argument(
         "--max-rate",
-        type=number(0.0, strict=True),
+        type=option_type("--max-rate"),
         metavar="R",
         help="largest tolerable rate of change of a leg force [N/s], instead of "
         "--max-mutation: K = R * dt with the trajectory's sample period dt",
     )
     p.add_argument(
         "--dw",
-        type=number(0.0, strict=True),
+        type=option_type("--dw"),
         default=1.0,
         metavar="D",
         help="grid step of w per sample (default 1, as in the paper)",
     )
     p.add_argument(
-        "--w-max", type=number(0.0, high=W_MAX), default=1000.0, metavar="W",
-        help="largest w per sample tried (default 1000)"
+        "--w-max", type=option_type("--w-max"), default=1000.0, metavar="W",
+        help=f"largest w per sample tried (default 1000; at most {W_MAX:g})"
     )
     p.add_argument(
         "--optimizer",
@@ -62,8 +62,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default="exact",
         help="optimiser of each step-horizon allocation (default exact)",
     )
-    p.add_argument("--seed", type=count(0), default=None, metavar="S",
-                   help="PSO seed (--optimizer pso; default 0)")
+    add_pso_arguments(p)
     p.add_argument(
         "--no-compare", action="store_true", help="skip the exact mutation-constrained comparison"
     )
@@ -74,13 +73,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the search and print a summary (text or JSON); exit 3 if no ``w`` meets ``K``."""
+    from allocator import InvalidProblemError
     from allocator.search import WeightSearchError, search_penalty_weight
 
-    from .common import UsageError, build_problem
+    from .common import build_problem, check_pso_options, option_usage, pso_options
 
-    if args.seed is not None and args.optimizer != "pso":
-        raise UsageError("--seed applies to --optimizer pso")
+    check_pso_options(args, args.optimizer)
     seed = 0 if args.seed is None else args.seed
+    pso = pso_options(args) if args.optimizer == "pso" else None
     problem = build_problem(args)[0]  # (problem, dynamics, times)
     dt = problem.sample_period  # known whenever --max-rate is given (build_problem checks)
     K = args.max_mutation if args.max_rate is None else args.max_rate * dt
@@ -91,16 +91,21 @@ def run(args: argparse.Namespace) -> int:
             dw=args.dw,
             w_max=args.w_max,
             optimizer=args.optimizer,
+            pso_options=pso,
             seed=seed,
             compare=not args.no_compare,
         )  # a bar over the grid on a usable terminal
     except WeightSearchError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_INFEASIBLE
+    except InvalidProblemError as err:
+        raise option_usage(err) from err
     if args.json:
         out = res.to_dict()
         out.update(
-            seed=seed if args.optimizer == "pso" else None,
+            seed=seed if pso else None,
+            particles=pso.swarm_size if pso else None,
+            iterations=pso.max_iterations if pso else None,
             samples=problem.n_samples,
             legs=problem.n_forces,
             **_rates(res, dt, args.max_rate),
