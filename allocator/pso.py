@@ -39,7 +39,6 @@ horizon="step")``); PSO's value is never below it.
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -48,7 +47,7 @@ import numpy as np
 
 from .errors import InvalidProblemError
 from .problem import AllocationProblem
-from .progress import usable_terminal
+from .progress import run_progress
 from .result import Allocation, Status
 
 __all__ = ["PSOOptions", "PSOResult", "pso_minimize", "pso_penalty_step", "step_objective"]
@@ -328,18 +327,6 @@ def _sample_box(C2, C1, prev, w, options):
     return center, np.full(d, options.box_scale * radius)
 
 
-def _want_progress(progress: bool | None) -> bool:
-    return usable_terminal(sys.stderr) if progress is None else bool(progress)
-
-
-def _sample_iterator(T: int, progress: bool | None, desc: str):
-    if not _want_progress(progress):
-        return range(T)
-    from tqdm.auto import tqdm
-
-    return tqdm(range(T), desc=desc, unit="sample", leave=False)
-
-
 def pso_penalty_step(
     problem: AllocationProblem,
     w: float,
@@ -359,8 +346,9 @@ def pso_penalty_step(
         Seed of ``numpy.random.default_rng``; one generator serves all samples in order, so
         the same seed gives bit-identical forces.
     progress : bool, optional
-        Show a tqdm bar over samples; default: only when stderr is a terminal with a usable
-        size (:func:`allocator.progress.usable_terminal`).
+        Progress over the samples (:func:`allocator.progress.run_progress`): ``None`` a bar
+        on a usable terminal, otherwise a log record of ``allocator.progress`` at most every
+        few seconds (none for a run shorter than that); ``True`` the bar; ``False`` nothing.
 
     Returns
     -------
@@ -380,11 +368,13 @@ def pso_penalty_step(
     iters, stalled, gbest = np.zeros(T, int), np.zeros(T, bool), np.empty(T)
     evaluations, prev = 0, None
     start = time.perf_counter()
-    for t in _sample_iterator(T, progress, f"pso w={w:g}"):
-        forces[t], res = _solve_sample(problem, t, prev, w, options, rng)
-        iters[t], stalled[t], gbest[t] = res.iterations, res.stalled, res.fun
-        evaluations += res.evaluations
-        prev = forces[t]
+    with run_progress(progress, f"pso w={w:g}", total=T, unit="samples") as shown:
+        for t in range(T):
+            forces[t], res = _solve_sample(problem, t, prev, w, options, rng)
+            iters[t], stalled[t], gbest[t] = res.iterations, res.stalled, res.fun
+            evaluations += res.evaluations
+            prev = forces[t]
+            shown.advance()
     elapsed = time.perf_counter() - start
     alloc = Allocation(
         forces,

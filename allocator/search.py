@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import logging
 import math
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from .errors import AllocationError, InfeasibleError, InvalidProblemError
 from .problem import AllocationProblem
-from .progress import usable_terminal
+from .progress import run_progress
 from .result import Allocation, Status
 
 __all__ = ["WeightSearchError", "WeightSearchResult", "search_penalty_weight", "penalty_solver"]
@@ -200,14 +199,6 @@ def _check_args(max_mutation: float, dw: float, w_max: float) -> None:
                                   f"{MAX_GRID:,}; take a larger step")
 
 
-def _progress(items: list, progress: bool | None):
-    if not (usable_terminal(sys.stderr) if progress is None else bool(progress)):
-        return items
-    from tqdm.auto import tqdm
-
-    return tqdm(items, desc="search w", unit="w", leave=False)
-
-
 def _constrained(problem: AllocationProblem, K: float, w_max: float) -> Allocation:
     """The exact mutation-constrained optimum; :class:`WeightSearchError` if ``K`` is
     unreachable (then no ``w`` can meet it either)."""
@@ -226,11 +217,13 @@ def _constrained(problem: AllocationProblem, K: float, w_max: float) -> Allocati
     return alloc
 
 
-def _scan(problem, K, grid, solve: Solver, progress) -> tuple[list, Allocation | None]:
-    """Steps 3-4: allocations along ``grid`` until the first one with ``U <= K``."""
+def _scan(problem, K, grid, solve: Solver, shown) -> tuple[list, Allocation | None]:
+    """Steps 3-4: allocations along ``grid`` until the first one with ``U <= K``; each grid
+    point is a stage of ``shown`` (a display of :mod:`allocator.progress`)."""
     tol = 1e-9 * max(K, 1.0)
     history = []
-    for w in _progress(grid, progress):
+    for w in grid:
+        shown.stage(f"w = {w:g}")
         alloc = solve(problem, w)
         history.append((float(w), alloc.H, alloc.U))
         log.info("search w: w=%g H=%.6g U=%.6g (K=%g)", w, alloc.H, alloc.U, K)
@@ -268,8 +261,10 @@ def search_penalty_weight(
     seed : int
         PSO seed (the same for every ``w``).
     progress : bool, optional
-        tqdm bar over the grid; default: only when stderr is a terminal with a usable size
-        (:func:`allocator.progress.usable_terminal`).
+        Progress over the grid (:func:`allocator.progress.run_progress`; the grid's length
+        bounds the work, the ETA is an upper bound): ``None`` a bar on a usable terminal,
+        otherwise a log record of ``allocator.progress`` at most every few seconds (none
+        for a search shorter than that); ``True`` the bar; ``False`` nothing.
     compare : bool
         Also solve the exact mutation-constrained problem (``allocator.allocate(problem,
         method="constrained", max_mutation=K)``). It runs first: when it is infeasible no
@@ -295,7 +290,10 @@ def search_penalty_weight(
         solve, name = penalty_solver(optimizer, pso_options, seed), optimizer
     start = time.perf_counter()
     constrained = _constrained(problem, max_mutation, w_max) if compare else None
-    history, alloc = _scan(problem, max_mutation, _grid(dw, w_max), solve, progress)
+    grid = _grid(dw, w_max)
+    with run_progress(progress, f"search w (K = {max_mutation:g} N)", total=len(grid),
+                      stages=len(grid), unit="grid points", bound=True) as shown:
+        history, alloc = _scan(problem, max_mutation, grid, solve, shown)
     if alloc is None:
         best = min(u for _, _, u in history)
         raise WeightSearchError(

@@ -13,7 +13,6 @@ import os
 import platform
 import resource
 import sys
-import threading
 import time
 from collections.abc import Callable
 from importlib import metadata
@@ -21,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from allocator.progress import usable_terminal
+from allocator.progress import ProgressBar, ProgressLines, stream_writer, usable_terminal
 
 __all__ = [
     "OUT_ROOT",
@@ -230,115 +229,43 @@ def machine_markdown(m: dict) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- progress
-def _clock(seconds: float) -> str:
-    """``"1:02:03"`` or ``"2:03"`` for a duration [s]."""
-    seconds = max(int(seconds), 0)
-    h, rest = divmod(seconds, 3600)
-    m, s = divmod(rest, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+class StageLines(ProgressLines):
+    """Timestamped progress lines (for logs and terminals without a usable size):
+    ``[hh:mm:ss +elapsed] k/total message (ETA m:ss)``.
 
-
-class _StageCounter:
-    """Stages started, finished and planned, with the ETA they imply."""
-
-    def __init__(self):
-        self.t0 = time.perf_counter()
-        self.total: int | None = None
-        self.finished = 0
-        self.started = False
-        self.message = ""
-        self.stage_t0 = self.t0
-
-    def start(self, msg: str) -> None:
-        """A stage starts; the one before it (if any) has finished."""
-        if self.started:
-            self.finished += 1
-        self.started = True
-        self.message = msg
-        self.stage_t0 = time.perf_counter()
-
-    def skip(self, n: int) -> None:
-        """``n`` planned stages will not run."""
-        if self.total is not None:
-            self.total = max(self.total - n, self.finished + int(self.started))
-
-    def eta(self) -> float | None:
-        """Seconds left at the mean pace of the finished stages, if known."""
-        if self.total is None or not self.finished:
-            return None
-        elapsed = time.perf_counter() - self.t0
-        return elapsed / self.finished * max(self.total - self.finished, 0)
-
-    def position(self) -> str:
-        """``"3/57"`` (the running stage and the total) or ``"3"``."""
-        k = self.finished + int(self.started)
-        return f"{k}/{self.total}" if self.total is not None else f"{k}"
-
-
-class StageLines:
-    """Timestamped progress lines (for logs and terminals without a usable size).
-
-    One line per stage: wall clock, elapsed time, stage number and total, the message and the
-    ETA; while a stage runs longer than ``heartbeat`` seconds, a line every ``heartbeat``
-    seconds says it is still running.
+    A line when a stage starts, but at most one every ``interval`` seconds (a stage that
+    starts sooner is told when the line is due, if it still runs); while a stage runs, a
+    ``still running`` line whenever ``heartbeat`` seconds have passed without a line. The ETA
+    is the remaining work over the rate measured on the stages done
+    (:class:`allocator.progress.ProgressMeter`).
 
     Parameters
     ----------
     stream : text stream, optional
         Default ``sys.stderr`` (at construction).
     heartbeat : float [s]
-        Interval of the still-running lines (``0``: none).
+        Default :data:`allocator.progress.HEARTBEAT`; ``0``: no still-running lines.
+    interval : float [s]
+        Default :data:`allocator.progress.LINE_INTERVAL`; ``0``: a line for every stage.
+    clock : callable, optional
+        Seconds of a monotonic clock (default ``time.perf_counter``).
+    background : bool
+        Write the due lines from a background thread (otherwise at the calls and at
+        :meth:`poll`).
     """
 
-    def __init__(self, stream=None, heartbeat: float = 30.0):
+    def __init__(self, stream=None, heartbeat: float | None = None,
+                 interval: float | None = None, clock=None, background: bool = True):
         self.stream = stream or sys.stderr
-        self.heartbeat = heartbeat
-        self.count = _StageCounter()
-        self._stop = threading.Event()
-        self._thread = None
-
-    def _print(self, text: str) -> None:
-        stamp = time.strftime("%H:%M:%S")
-        elapsed = _clock(time.perf_counter() - self.count.t0)
-        print(f"[{stamp} +{elapsed}] {text}", file=self.stream, flush=True)
-
-    def set_total(self, n: int) -> None:
-        self.count.total = int(n)
-
-    def skip(self, n: int) -> None:
-        self.count.skip(n)
-
-    def __call__(self, msg: str) -> None:
-        self.count.start(msg)
-        eta = self.count.eta()
-        self._print(f"{self.count.position()} {msg}"
-                    + (f" (ETA {_clock(eta)})" if eta is not None else ""))
-        if self.heartbeat > 0 and self._thread is None:
-            self._thread = threading.Thread(target=self._beat, daemon=True)
-            self._thread.start()
-
-    def _beat(self) -> None:
-        while not self._stop.wait(self.heartbeat):
-            running = time.perf_counter() - self.count.stage_t0
-            if running >= self.heartbeat:
-                self._print(f"{self.count.position()} still running: {self.count.message} "
-                            f"({_clock(running)})")
-
-    def done(self, msg: str) -> None:
-        self.close()
-        self._print(msg)
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(1.0)
-            self._thread = None
+        super().__init__(stream_writer(self.stream), heartbeat=heartbeat, interval=interval,
+                         clock=clock, background=background)
 
 
-class StageBar:
-    """A tqdm bar over the stages of a run, with the total and an ETA, redrawn every
-    ``interval`` seconds (the elapsed time and the running stage's time advance while a long
-    stage runs). The bar appears at the first stage or once the total is known.
+class StageBar(ProgressBar):
+    """A tqdm bar over the work of a run: its share done, the stage ``k/total`` and its
+    message and running time, the elapsed time and the ETA (the remaining work over the rate
+    measured on the stages done), redrawn every ``interval`` seconds. The bar appears at the
+    first stage or once the total is known.
 
     Parameters
     ----------
@@ -348,72 +275,12 @@ class StageBar:
         Default ``sys.stderr`` (at construction).
     interval : float [s]
         Redraw interval of the background refresh.
+    clock : callable, optional
+        Seconds of a monotonic clock (default ``time.perf_counter``).
     """
 
-    def __init__(self, desc: str, stream=None, interval: float = 1.0):
-        import tqdm  # noqa: F401 - fail here, not at the first stage, if tqdm is missing
-
-        self.desc = desc
-        self.stream = stream or sys.stderr
-        self.count = _StageCounter()
-        self.bar = None
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._refresh, args=(interval,), daemon=True)
-        self._thread.start()
-
-    def _ensure_bar(self):
-        if self.bar is None:
-            from tqdm.auto import tqdm
-
-            self.bar = tqdm(desc=self.desc, total=self.count.total, unit="stage",
-                            file=self.stream, leave=True, dynamic_ncols=True, mininterval=0.0)
-        return self.bar
-
-    def set_total(self, n: int) -> None:
-        with self._lock:
-            self.count.total = int(n)
-            self._ensure_bar().total = int(n)
-            self.bar.refresh()
-
-    def skip(self, n: int) -> None:
-        with self._lock:
-            self.count.skip(n)
-            self._ensure_bar().total = self.count.total
-            self.bar.refresh()
-
-    def __call__(self, msg: str) -> None:
-        with self._lock:
-            previous = self.count.finished
-            self.count.start(msg)
-            self._ensure_bar().update(self.count.finished - previous)
-            self._postfix()
-
-    def _postfix(self) -> None:
-        running = time.perf_counter() - self.count.stage_t0
-        self.bar.set_postfix_str(f"{self.count.message[:60]} ({_clock(running)})",
-                                 refresh=True)
-
-    def _refresh(self, interval: float) -> None:
-        while not self._stop.wait(interval):
-            with self._lock:
-                if self.bar is not None and self.count.started:
-                    self._postfix()
-
-    def done(self, msg: str) -> None:
-        with self._lock:
-            if self.bar is not None and self.count.started:
-                self.bar.update(1)
-        self.close()
-        print(msg, file=self.stream, flush=True)
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(2.0)
-        with self._lock:
-            if self.bar is not None:
-                self.bar.close()
+    def __init__(self, desc: str, stream=None, interval: float = 1.0, clock=None):
+        super().__init__(desc, stream=stream, interval=interval, leave=True, clock=clock)
 
 
 def stage_display(desc: str, stream=None):
@@ -436,14 +303,19 @@ class Reporter:
     progress : bool, callable or None
         ``True``: :class:`StageLines` on stderr; a callable receives each stage's message
         (and the final one); ``False`` or ``None``: silent. A callable that also has
-        ``set_total(n)``, ``skip(n)``, ``done(msg)`` or ``close()`` (:class:`StageBar`,
-        :class:`StageLines`) is told the number of stages, the stages that will not run and
-        the end of the run.
+        ``stage(msg, work)``, ``set_total(n, work)``, ``skip(n, work)``, ``note(msg)``,
+        ``done(msg)`` or ``close()`` (:class:`StageBar`, :class:`StageLines`) is told each
+        stage's weight, the number of stages and their total weight, the stages that will not
+        run, notes and the end of the run.
     total : int, optional
         Number of stages the run will report.
+    work : float, optional
+        Their total weight (default ``total``: one each); the ETA is the remaining weight
+        over the rate measured on the stages done.
     """
 
-    def __init__(self, progress: Progress, total: int | None = None):
+    def __init__(self, progress: Progress, total: int | None = None,
+                 work: float | None = None):
         self.t0 = time.perf_counter()
         if callable(progress):
             self._display = progress
@@ -452,7 +324,10 @@ class Reporter:
         else:
             self._display = None
         if total is not None:
-            self._send("set_total", total)
+            if work is None:
+                self._send("set_total", total)
+            else:
+                self._send("set_total", total, work)
 
     def _send(self, name: str, *args) -> bool:
         """Call the display's method ``name`` if it has one; whether it had."""
@@ -462,14 +337,23 @@ class Reporter:
         func(*args)
         return True
 
-    def __call__(self, msg: str) -> None:
-        """A stage starts (the one before it has finished)."""
-        if self._display is not None:
+    def __call__(self, msg: str, work: float = 1.0) -> None:
+        """A stage of weight ``work`` starts (the one before it has finished)."""
+        if self._display is not None and not self._send("stage", msg, work):
             self._display(msg)
 
-    def skip(self, n: int = 1) -> None:
-        """``n`` of the planned stages will not run."""
-        self._send("skip", n)
+    def skip(self, n: int = 1, work: float | None = None) -> None:
+        """``n`` of the planned stages, of total weight ``work`` (default ``n``), will not
+        run."""
+        if work is None:
+            self._send("skip", n)
+        else:
+            self._send("skip", n, work)
+
+    def note(self, msg: str) -> None:
+        """A line outside the stages (what a long stage found, at its end); displays without
+        ``note`` do not get it."""
+        self._send("note", msg)
 
     def done(self, msg: str) -> None:
         """The run has finished: the last message."""

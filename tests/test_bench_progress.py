@@ -1,5 +1,6 @@
 """Progress of long benchmark runs: a total and an ETA, a display that keeps moving during a
-long stage, and timestamped lines where a bar cannot be drawn."""
+long stage, and timestamped lines where a bar cannot be drawn (the mechanism itself, with an
+injected clock: tests/test_progress_reporting.py)."""
 
 from __future__ import annotations
 
@@ -17,15 +18,21 @@ class _Recorder:
 
     def __init__(self):
         self.messages, self.total, self.skipped, self.final = [], None, 0, None
+        self.work, self.works, self.skipped_work = None, [], 0.0
 
     def __call__(self, msg):
+        self.stage(msg)
+
+    def stage(self, msg, work=1.0):
         self.messages.append(msg)
+        self.works.append(work)
 
-    def set_total(self, n):
-        self.total = n
+    def set_total(self, n, work=None):
+        self.total, self.work = n, work
 
-    def skip(self, n):
+    def skip(self, n, work=None):
         self.skipped += n
+        self.skipped_work += n if work is None else work
 
     def done(self, msg):
         self.final = msg
@@ -45,7 +52,7 @@ class _FakeTerminal(io.StringIO):
 
 def test_lines_carry_the_stage_number_total_clock_and_eta():
     out = io.StringIO()
-    with Reporter(StageLines(out, heartbeat=0), total=3) as rep:
+    with Reporter(StageLines(out, heartbeat=0, interval=0), total=3) as rep:
         for k in range(3):
             rep(f"stage {k}")
             time.sleep(0.01)
@@ -61,7 +68,7 @@ def test_lines_carry_the_stage_number_total_clock_and_eta():
 
 def test_lines_report_a_long_stage_while_it_runs():
     out = io.StringIO()
-    with Reporter(StageLines(out, heartbeat=0.05), total=2) as rep:
+    with Reporter(StageLines(out, heartbeat=0.05, interval=0), total=2) as rep:
         rep("a long stage")
         time.sleep(0.3)
         rep.done("done")
@@ -71,7 +78,7 @@ def test_lines_report_a_long_stage_while_it_runs():
 
 def test_skipped_stages_shorten_the_total():
     out = io.StringIO()
-    with Reporter(StageLines(out, heartbeat=0), total=5) as rep:
+    with Reporter(StageLines(out, heartbeat=0, interval=0), total=5) as rep:
         rep("one")
         rep.skip(3)
         rep("two")
@@ -126,14 +133,16 @@ def test_cli_bench_prints_timestamped_lines_when_not_a_terminal(tmp_path, capfd)
     assert main(["bench", "coupling", "--lengths", "20", "30", "--out", str(tmp_path)]) == 0
     err = capfd.readouterr().err.splitlines()
     assert re.match(r"^\[\d\d:\d\d:\d\d \+\d+:\d\d\] 1/2 coupling T = 20$", err[0])
-    assert re.match(r"^\[.*\] 2/2 coupling T = 30 \(ETA \d+:\d\d\)$", err[1])
+    # the second stage has a line of its own only if it starts LINE_INTERVAL after the first
+    assert all(re.match(r"^\[.*\] 2/2 coupling T = 30 \(ETA \d+:\d\d\)$", line)
+               for line in err[1:-1] if "2/2" in line and "still running" not in line)
     assert err[-1].endswith(f"results in {tmp_path}")
 
 
 @pytest.mark.slow
 def test_paper_stage_count_is_what_the_run_reports(tmp_path):
     """The total of ``mcpm bench paper`` equals the stages the run reports plus the ones it
-    skips (a front or growth study cut short by its budget)."""
+    skips (a front or growth study cut short by its budget), and so does the total work."""
     from benchmarks import paper
 
     cfg = paper.BenchmarkConfig.quick()
@@ -141,4 +150,6 @@ def test_paper_stage_count_is_what_the_run_reports(tmp_path):
     paper.run_paper_benchmark(tmp_path, config=cfg, progress=rec)
     assert rec.total == paper.stage_count(cfg) > 0
     assert len(rec.messages) + rec.skipped == rec.total
+    assert rec.work == pytest.approx(paper.stage_work(cfg))
+    assert sum(rec.works) + rec.skipped_work == pytest.approx(rec.work)
     assert rec.final.startswith("done")

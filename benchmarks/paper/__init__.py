@@ -19,7 +19,8 @@ memory as the ``ru_maxrss`` delta over the process's post-import baseline).
 Modules: :mod:`.config` (what a run covers), :mod:`.runs` (the per-layout runs),
 :mod:`.performance` (solver ratios and the trajectory target), :mod:`.cosim` (the MuJoCo
 co-simulation), :mod:`.growth` (the growth study), :mod:`.figures`, :mod:`.reports` (tables,
-CSV, findings) and :mod:`.suite` (the entry point). Only the public API of ``dynamics`` and
+CSV, findings), :mod:`.stages` (the stages a run reports and the work of each, behind the
+progress total and ETA) and :mod:`.suite` (the entry point). Only the public API of ``dynamics`` and
 ``allocator`` is used.
 
 Entry points: :func:`run_paper_benchmark` (``mcpm bench paper [--quick] [--skip-growth]``,
@@ -41,6 +42,7 @@ from .growth import estimate, run_growth_benchmark
 from .performance import trajectory_target
 from .reports import write_findings
 from .runs import exact_step_given_previous
+from .stages import stage_work
 from .suite import OUTPUT_FILES, run_paper_benchmark, stage_count
 
 __all__ = [
@@ -56,6 +58,7 @@ __all__ = [
     "run_paper_benchmark",
     "run_growth_benchmark",
     "stage_count",
+    "stage_work",
     "estimate",
     "trajectory_target",
     "exact_step_given_previous",

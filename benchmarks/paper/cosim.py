@@ -13,6 +13,7 @@ from dynamics.cosim import cosimulate, open_loop
 from dynamics.cosim_report import write_cosim, write_open_loop
 
 from .config import BenchmarkConfig
+from .stages import cosim_work
 
 __all__ = ["run_cosim", "cosim_markdown", "cosim_files"]
 
@@ -28,7 +29,7 @@ def run_cosim(cfg: BenchmarkConfig, rep, out: Path) -> dict:
     """Co-simulate every layout of ``cfg.cosim_layouts``; write its files into ``out``."""
     res = {}
     for layout in cfg.cosim_layouts:
-        rep(f"{layout}: co-simulation in MuJoCo")
+        rep(f"{layout}: co-simulation in MuJoCo", cosim_work(cfg, layout))
         model = paper_model(layout)
         traj = paper_trajectory() if cfg.cosim_samples is None else paper_trajectory(
             n_samples=cfg.cosim_samples)

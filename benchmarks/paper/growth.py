@@ -26,6 +26,7 @@ from ..common import (
 )
 from .config import COARSE_SAMPLES, FAST_GAP, GROWTH_GAP_TOL, BenchmarkConfig
 from .reports import growth_markdown
+from .stages import growth_works
 
 __all__ = ["MEMORY_NOTE", "growth_case", "growth_cases", "run_growth", "estimate",
            "run_growth_benchmark"]
@@ -152,15 +153,18 @@ def run_growth(cfg: BenchmarkConfig, rep: Reporter, deadline: float,
     budget_end = min(time.perf_counter() + cfg.growth_budget_s, deadline)
     done, results = {}, []
     cases = growth_cases(cfg)
+    works = growth_works(cfg, cfg.growth_budget_s)
     for layout, T, hz in cases:
-        results.append(_run_case(cfg, rep, done, budget_end, layout, T, hz, w))
+        results.append(_run_case(cfg, rep, done, budget_end, layout, T, hz, w,
+                                 works[(layout, T, hz)]))
         if on_case is not None:
             on_case(_growth_result(cfg, w, results, len(cases)))
     return _growth_result(cfg, w, results, len(cases))
 
 
-def _run_case(cfg, rep, done, budget_end, layout, T, hz, w) -> dict:
-    """Run (or estimate) one case; a measured case is added to ``done``."""
+def _run_case(cfg, rep, done, budget_end, layout, T, hz, w, work: float) -> dict:
+    """Run (or estimate) one case, a stage of weight ``work`` of ``rep``; a measured case is
+    added to ``done``."""
     M, N = (int(s) for s in layout.split("x"))
     n = 6 * M * N
     est = estimate(done, hz, T, n)
@@ -169,14 +173,15 @@ def _run_case(cfg, rep, done, budget_end, layout, T, hz, w) -> dict:
     if timeout < 5:
         entry.update(status="not run (growth budget exhausted)"
                      + (", estimated" if est else ""), **(est or {}))
-        rep.skip(1)
+        rep.skip(1, work)
         return entry
     if est is not None and est["solve_s"] * 1.5 + 3 > timeout:
         entry.update(status=f"not run (estimate exceeds the {timeout:.0f} s left), "
                      "estimated", **est)
-        rep(f"growth: {layout} T = {T} {hz}: not run (estimated {est['solve_s']:.0f} s)")
+        rep.skip(0, work)  # the stage takes no time: its work leaves the total
+        rep(f"growth: {layout} T = {T} {hz}: not run (estimated {est['solve_s']:.0f} s)", 0.0)
         return entry
-    rep(f"growth: {layout} T = {T} horizon {hz} (timeout {timeout:.0f} s)")
+    rep(f"growth: {layout} T = {T} horizon {hz} (timeout {timeout:.0f} s)", work)
     status, res = run_in_subprocess(growth_case, (layout, T, hz, w), timeout)
     if status == "ok":
         entry.update(status="measured", **res)
@@ -200,8 +205,9 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
     """Run the whole growth study, every case measured (``mcpm bench growth``).
 
     Each case runs in a fresh spawned process. The trajectory cases of 2 x 2 at T = 100,000
-    and of 6 x 6 dominate the time; a progress line is shown per case. The tables are written
-    after every case, so an interrupted run keeps the cases it finished.
+    and of 6 x 6 dominate the time; the progress tells each case (off a terminal at most a
+    line every few seconds). The tables are written after every case, so an interrupted run
+    keeps the cases it finished.
 
     Parameters
     ----------
@@ -211,8 +217,10 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
     case_timeout_s : float [s]
         Timeout of one case.
     progress : bool or callable
-        ``True``: one timestamped line per case on stderr, with the case number, the total
-        and an ETA; a callable receives each message (:class:`benchmarks.common.Reporter`).
+        ``True``: timestamped lines on stderr (:class:`benchmarks.common.StageLines`), with
+        the case number, the total and an ETA from the expected work of the cases
+        (:func:`benchmarks.paper.stages.growth_case_work`); a callable receives each message
+        (:class:`benchmarks.common.Reporter`).
     config : BenchmarkConfig, optional
         The cases (``growth_T_layout``, ``growth_T``, ``growth_layouts``, ``perf_w``);
         default :meth:`BenchmarkConfig.full`.
@@ -235,7 +243,8 @@ def run_growth_benchmark(out_dir=None, case_timeout_s: float = 3600.0,
         write_summary(out, "growth_full", summary, growth_markdown(summary))
         return summary
 
-    with Reporter(progress, total=len(growth_cases(cfg))) as rep:
+    works = growth_works(cfg)
+    with Reporter(progress, total=len(works), work=sum(works.values())) as rep:
         summary = write(run_growth(cfg, rep, math.inf, on_case=write))
         rep.done(f"done in {summary['wall_time_s']:.1f} s; results in {out}")
     return summary

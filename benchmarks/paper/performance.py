@@ -9,6 +9,7 @@ import time
 
 from ..common import Reporter, load_problem, run_in_subprocess, timed
 from .config import BenchmarkConfig
+from .stages import linprog_work, step_backends_work, target_work
 
 __all__ = ["TARGET_S", "run_performance", "trajectory_target"]
 
@@ -130,6 +131,15 @@ def _step_backends(layout: str, w: float) -> list[dict]:
     return out
 
 
+def _lp_note(entry: dict) -> str:
+    """The progress line at the end of a linprog comparison."""
+    head = f"performance: linprog, {entry['layout']}, T = {entry['T']}: "
+    if entry["linprog_s"] is None:
+        return head + f"{entry['linprog_status']} (banded IPM {entry['ipm_s']:.3f} s)"
+    return head + (f"{entry['linprog_s']:.1f} s against {entry['ipm_s']:.3f} s for the banded "
+                   f"IPM ({entry['ratio']:.0f} x)")
+
+
 def run_performance(cfg: BenchmarkConfig, layouts: dict, rep: Reporter,
                     deadline: float) -> dict:
     """Every comparison of ``performance.md``.
@@ -152,13 +162,18 @@ def run_performance(cfg: BenchmarkConfig, layouts: dict, rep: Reporter,
     w = cfg.perf_w
     out = {"w": w, "methods": _methods(layouts, w), "lp": [], "step_backends": []}
     for layout, prefix in cfg.linprog_cases:
-        rep(f"performance: banded IPM vs scipy linprog, {layout}, T = {prefix}")
         timeout = min(cfg.linprog_timeout_s, max(deadline - time.perf_counter(), 5.0))
-        out["lp"].append(_lp_case(layout, prefix, w, timeout))
+        rep(f"performance: banded IPM vs scipy linprog, {layout}, T = {prefix} "
+            f"(linprog in a fresh process, timeout {timeout:.0f} s)",
+            linprog_work(cfg, layout, prefix))
+        entry = _lp_case(layout, prefix, w, timeout)
+        out["lp"].append(entry)
+        rep.note(_lp_note(entry))
     rep(f"performance: trajectory target ({cfg.target_layout}, w = {w:g}, both stages), "
-        "repeated")
+        "repeated", target_work(cfg))
     out["trajectory_target"] = trajectory_target(cfg)
-    rep(f"performance: step horizon DAQP vs HiGHS, {cfg.step_backend_layout}")
+    rep(f"performance: step horizon DAQP vs HiGHS, {cfg.step_backend_layout}",
+        step_backends_work(cfg))
     out["step_backends"] = _step_backends(cfg.step_backend_layout, w)
     d, h = out["step_backends"]
     out["daqp_over_highs_speed"] = d["samples_per_s"] / h["samples_per_s"]

@@ -9,6 +9,14 @@ import numpy as np
 
 from ..common import Reporter, load_problem, timed
 from .config import METHOD_LABELS, BenchmarkConfig
+from .stages import (
+    EXACT_STEP_WORK,
+    LEAST_NORM_MINMAX_WORK,
+    exact_trajectory_work,
+    front_point_work,
+    front_search_work,
+    pso_work,
+)
 
 __all__ = ["exact_step_given_previous", "trajectory_allocation", "run_layout"]
 
@@ -134,7 +142,7 @@ def _front(layout, prob, cfg: BenchmarkConfig, K0: float, K_minmax: float, rep, 
     min-max's ``U``; returns ``(rows sorted by K, smallest feasible K, infeasible K)``."""
     from allocator import InfeasibleError, NotOptimalError, SolverError
 
-    rep(f"{layout}: front: smallest feasible K below {K0:.4g} N")
+    rep(f"{layout}: front: smallest feasible K below {K0:.4g} N", front_search_work(layout))
     feasible, infeasible = K0, None
     for k in range(1, 4):
         K = K0 * (1.0 - 0.03 * k)
@@ -158,7 +166,8 @@ def _front(layout, prob, cfg: BenchmarkConfig, K0: float, K_minmax: float, rep, 
             break
         K = float(Ks[i])
         reported += 1
-        rep(f"{layout}: front point {reported}/{len(Ks)}: K = {K:.4g} N")
+        rep(f"{layout}: front point {reported}/{len(Ks)}: K = {K:.4g} N",
+            front_point_work(layout))
         tn = []
         try:
             c, wall = trajectory_allocation(prob, tn, deadline, method="constrained",
@@ -168,7 +177,7 @@ def _front(layout, prob, cfg: BenchmarkConfig, K0: float, K_minmax: float, rep, 
             continue
         notes += [f"{layout} front K={K:.6g}: {s}" for s in tn]
         front.append(_row(layout, "front", c, wall, w=0.0, K=K, note="; ".join(tn)))
-    rep.skip(len(Ks) - reported)
+    rep.skip(len(Ks) - reported, (len(Ks) - reported) * front_point_work(layout))
     front.sort(key=lambda r: r["K"])
     return front, feasible, infeasible
 
@@ -190,7 +199,7 @@ def run_layout(layout: str, cfg: BenchmarkConfig, seed: int, rep: Reporter,
 
     prob = load_problem(layout)
     rows, curves, notes, pso_gaps = [], {}, [], []
-    rep(f"{layout}: least norm, min-max")
+    rep(f"{layout}: least norm, min-max", LEAST_NORM_MINMAX_WORK)
     a, wall = timed(allocate, prob, "least_norm")
     rows.append(_row(layout, "least_norm", a, wall))
     curves["least_norm"] = _curve(a)
@@ -199,17 +208,17 @@ def run_layout(layout: str, cfg: BenchmarkConfig, seed: int, rep: Reporter,
     curves["minmax"] = _curve(mm)
     opts = PSOOptions(**cfg.pso_options)
     for w in cfg.w_values:
-        rep(f"{layout}: w = {w:g}: exact step")
+        rep(f"{layout}: w = {w:g}: exact step", EXACT_STEP_WORK)
         st, wall = timed(allocate, prob, "penalty", w=w, horizon="step")
         rows.append(_row(layout, "exact_step", st, wall))
         curves[f"exact_step/{w:g}"] = _curve(st)
         rep(f"{layout}: w = {w:g}: PSO step ({opts.swarm_size} particles, "
-            f"<= {opts.max_iterations} iterations)")
+            f"<= {opts.max_iterations} iterations)", pso_work(cfg))
         ps, pso_time = timed(allocate, prob, "penalty", w=w, horizon="step", optimizer="pso",
                              seed=seed, pso_options=opts, progress=False)
         rows.append(_row(layout, "pso_step", ps, pso_time))
         curves[f"pso_step/{w:g}"] = _curve(ps)
-        rep(f"{layout}: w = {w:g}: exact trajectory")
+        rep(f"{layout}: w = {w:g}: exact trajectory", exact_trajectory_work(layout))
         tn = []
         try:
             tr, wall = trajectory_allocation(prob, tn, deadline, method="penalty", w=w,

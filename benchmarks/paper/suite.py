@@ -11,7 +11,7 @@ from ..common import Progress, Reporter, json_default, machine_info, prepare_out
 from .config import BenchmarkConfig
 from .cosim import cosim_markdown, run_cosim
 from .figures import write_figures
-from .growth import growth_cases, run_growth
+from .growth import run_growth
 from .performance import run_performance
 from .reports import (
     growth_markdown,
@@ -21,6 +21,7 @@ from .reports import (
     write_findings,
 )
 from .runs import run_layout
+from .stages import FIGURES_WORK, stage_count, stage_work
 
 __all__ = ["OUTPUT_FILES", "run_paper_benchmark", "stage_count"]
 
@@ -52,9 +53,10 @@ def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
     skip_growth : bool
         Leave out the growth study (``growth.md`` says so).
     progress : bool or callable
-        ``True``: one timestamped line per stage on stderr, with the stage number, the total
-        (:func:`stage_count`) and an ETA; a callable receives each stage's message (see
-        :class:`benchmarks.common.Reporter`).
+        ``True``: timestamped lines on stderr (:class:`benchmarks.common.StageLines`), with
+        the stage number, the total (:func:`stage_count`) and an ETA from the work of the
+        stages (:mod:`benchmarks.paper.stages`); a callable receives each stage's message
+        (see :class:`benchmarks.common.Reporter`).
     time_budget_s : float [s]
         Soft wall-clock budget; the front and the growth study shrink to fit it.
     config : BenchmarkConfig, optional
@@ -66,18 +68,9 @@ def run_paper_benchmark(out_dir=None, seed: int = 0, quick: bool = False,
         The summary also written to ``summary.json`` (without the per-sample curves).
     """
     cfg = config or (BenchmarkConfig.quick() if quick else BenchmarkConfig.full())
-    with Reporter(progress, total=stage_count(cfg, skip_growth)) as rep:
+    with Reporter(progress, total=stage_count(cfg, skip_growth),
+                  work=stage_work(cfg, skip_growth)) as rep:
         return _run(cfg, seed, quick, skip_growth, rep, out_dir, time_budget_s)
-
-
-def stage_count(cfg: BenchmarkConfig, skip_growth: bool = False) -> int:
-    """Number of stages a run of ``cfg`` reports (its progress total): per layout least
-    norm and min-max, three per weight, the front's search and points; the performance
-    comparisons, the co-simulations, the growth cases and the figures."""
-    per_layout = 2 + 3 * len(cfg.w_values) + cfg.front_points
-    count = len(cfg.layouts) * per_layout + len(cfg.linprog_cases) + 2
-    count += len(cfg.cosim_layouts) + 1
-    return count if skip_growth else count + len(growth_cases(cfg))
 
 
 def _run(cfg: BenchmarkConfig, seed: int, quick: bool, skip_growth: bool, rep: Reporter,
@@ -94,7 +87,7 @@ def _run(cfg: BenchmarkConfig, seed: int, quick: bool, skip_growth: bool, rep: R
     summary["cosim"] = run_cosim(cfg, rep, out)
     if not skip_growth:
         summary["growth"] = run_growth(cfg, rep, deadline - _GROWTH_RESERVE_S)
-    rep("writing figures and tables")
+    rep("writing figures and tables", FIGURES_WORK)
     write_figures(summary["layouts"], cfg.w_values, out)
     summary["wall_time_s"] = time.perf_counter() - t_start
     (out / "results.md").write_text(results_markdown(summary))
