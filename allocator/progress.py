@@ -744,10 +744,11 @@ class StageProgress:
 
         return report
 
-    def close(self) -> None:
-        """Close every bar (or the lines)."""
+    def close(self, completed: bool = True) -> None:
+        """Close every bar (or the lines; a run that did not complete writes no closing
+        line)."""
         for bar in self.bars.values():
             bar.close()
         self.bars.clear()
         if self._lines is not None:
-            self._lines.close()
+            self._lines.close(completed)

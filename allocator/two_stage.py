@@ -18,7 +18,6 @@ See ``docs/methods.md`` for the formulation and the certificates.
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -30,7 +29,7 @@ import numpy as np
 from . import stage as _stage
 from .errors import InfeasibleError, InvalidProblemError, NotOptimalError
 from .problem import AllocationProblem
-from .progress import StageProgress, usable_terminal
+from .progress import StageProgress
 from .resources import blas_controller, parallel_fits
 from .result import Allocation, Certificate, StageReport, Status, TrajectoryReport
 from .settings import Settings
@@ -54,8 +53,9 @@ def solve_trajectory(problem: AllocationProblem, objective: TrajectoryObjective,
     solver : {"ipm", "clarabel", "highs", "linprog"}
     settings : Settings, optional
     progress : bool, optional
-        Progress bars of the IPM's iterations on stderr (default: when stderr is a
-        terminal with a usable size, :func:`allocator.progress.usable_terminal`).
+        The IPM's iterations and gaps on stderr: ``None`` (default) bars on a usable
+        terminal (:func:`allocator.progress.usable_terminal`) and log lines of
+        ``allocator.progress`` otherwise, ``True`` bars, ``False`` nothing.
 
     Returns
     -------
@@ -73,13 +73,16 @@ def solve_trajectory(problem: AllocationProblem, objective: TrajectoryObjective,
     if solver not in TRAJECTORY_SOLVERS:
         raise InvalidProblemError("solver", f"unknown trajectory solver {solver!r}; one of "
                                   f"{TRAJECTORY_SOLVERS}")
-    show = solver == "ipm" and (usable_terminal(sys.stderr) if progress is None else bool(progress))
-    bars = StageProgress(problem.n_samples, settings.progress_interval) if show else None
+    bars = StageProgress.for_run(progress, problem.n_samples, settings.progress_interval) \
+        if solver == "ipm" else None
+    completed = False
     try:
-        return _two_stages(problem, objective, solver, settings, bars)
+        out = _two_stages(problem, objective, solver, settings, bars)
+        completed = True
+        return out
     finally:
         if bars is not None:
-            bars.close()
+            bars.close(completed)
 
 
 @dataclass(frozen=True)

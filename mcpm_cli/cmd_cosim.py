@@ -179,20 +179,16 @@ def run(args) -> int:
 
 
 def _progress(total: int):
-    """A tqdm bar over the samples on a usable terminal (a callable with ``close``), else
-    ``None``."""
-    from allocator.progress import usable_terminal
+    """``progress(done, total)`` over the samples: a bar on a usable terminal, otherwise a
+    log line at most every few seconds (:func:`allocator.progress.run_progress`)."""
+    from allocator.progress import run_progress
 
-    if not usable_terminal(sys.stderr):
-        return None
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=total, desc="cosim", unit="sample", leave=False, file=sys.stderr)
+    shown = run_progress(None, "cosim", total=total, unit="samples")
 
     def update(done, _total):
-        bar.update(done - bar.n)
+        shown.advance(done - shown.meter.done)
         if done == _total:
-            bar.close()
+            shown.close()
 
-    update.close = bar.close  # idempotent: also ends a run that stops early
+    update.close = shown.close  # idempotent: also ends a run that stops early
     return update

@@ -47,7 +47,7 @@ def test_config_override_and_unknown_key(tmp_path, capsys):
     cfg.write_text("[load]\nmas = 500.0\n")
     code, out, err = run(["model", "--config", str(cfg), "--json"], capsys)
     assert code == 2 and out == ""
-    assert err.startswith("error: load.mas: unknown key") and err.count("\n") == 1
+    assert err.startswith(f"error: {cfg}: load.mas: unknown key") and err.count("\n") == 1
 
 
 def test_trajectory_roundtrip(tmp_path, capsys):
@@ -131,7 +131,9 @@ def test_ctrl_c_exits_130_with_one_line_and_no_file(tmp_path):
     _, err = proc.communicate(timeout=120)  # the solve itself would run on for about a minute
     assert proc.returncode == 130
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert lines == ["error: interrupted"], err
+    assert lines[-1] == "error: interrupted", err  # after the solve's progress lines, if any
+    assert all(ln.startswith("INFO allocator.progress: ") for ln in lines[:-1]), err
+    assert not any("done in" in ln for ln in lines), err  # an interrupted run did not finish
     assert not out.exists() and not list(tmp_path.glob("*.tmp"))
 
 

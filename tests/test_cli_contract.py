@@ -158,7 +158,7 @@ def test_absurd_trajectory_values_are_bad_input_without_warnings(tmp_path, capfd
                         str(out)], capfd)
     assert code == 2 and not out.exists()
     line = one_error_line(err)
-    assert "row 1" in line or "sample 3" in line
+    assert "row 3, column 'x'" in line
 
 
 # ----------------------------------------------------------------------------- options

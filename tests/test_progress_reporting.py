@@ -248,12 +248,12 @@ def test_weight_search_logs_each_grid_point_off_a_terminal(no_interval, progress
 
 def test_trajectory_stages_log_their_iterations_off_a_terminal(no_interval, progress_records,
                                                                monkeypatch):
-    """The lines of :class:`StageProgress` give both stages' iterations and gaps
-    (``StageProgress.for_run(None, ...)`` picks them when stderr is not a terminal)."""
-    import functools
+    """The lines of :class:`StageProgress` give both stages' iterations and gaps: a
+    trajectory solve picks them (``StageProgress.for_run(None, ...)``) when stderr is not a
+    terminal."""
     import sys
 
-    from allocator import allocate, two_stage
+    from allocator import allocate
     from allocator.synthetic import synthetic_problem
 
     monkeypatch.setattr(sys, "stderr", io.StringIO())  # not a terminal
@@ -261,9 +261,7 @@ def test_trajectory_stages_log_their_iterations_off_a_terminal(no_interval, prog
     assert chosen is not None and chosen._lines is not None
     chosen.close()
     assert StageProgress.for_run(False, 30) is None
-    monkeypatch.setattr(two_stage, "StageProgress", functools.partial(StageProgress, lines=True))
-    allocate(synthetic_problem(30, 12, seed=19), "penalty", w=100.0, horizon="trajectory",
-             progress=True)
+    allocate(synthetic_problem(30, 12, seed=19), "penalty", w=100.0, horizon="trajectory")
     records = progress_records()
     assert any(re.search(r"trajectory \(T = 30\): stage 1: iteration \d+, gap", r)
                for r in records), records
