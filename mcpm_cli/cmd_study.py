@@ -7,19 +7,27 @@ other subcommands).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import sys
 import time
+from pathlib import Path
 
 from .common import UsageError, check_output_dir, count, number
 
 __all__ = ["add_parser", "run_faults", "run_sizing"]
 
+_CONNECT_TIMEOUT = 5.0
+"""Default of ``--connect-timeout`` [s] (that of :data:`studies.cluster.CONNECT_TIMEOUT`; not
+imported from there, so that the parser does not load the studies)."""
+
 _ENGINE_HELP = ("Runs on Dask: by default an embedded local cluster of min(cases, cores) "
                 "worker processes with one thread each; --scheduler uses a running cluster. "
-                "Every finished case is kept in DIR/cache under a key of its inputs, so a "
-                "rerun computes only what is missing and an interrupted study (Ctrl-C, exit "
-                "130) resumes where it stopped. The tables and figures are written when every "
-                "case has run; a failed case is a row with its error (exit 1).")
+                "Every finished case is kept in DIR/cache under a key of its inputs and the "
+                "checksum of its result, so a rerun computes only what is missing (or fails "
+                "its checksum) and an interrupted study (Ctrl-C, exit 130; SIGTERM, exit 143) "
+                "resumes where it stopped. The tables and figures are written when every case "
+                "has run; a failed case is a row with its error (exit 1).")
 
 
 def _add_common(p: argparse.ArgumentParser, suite: str) -> None:
@@ -41,6 +49,10 @@ def _add_common(p: argparse.ArgumentParser, suite: str) -> None:
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="address of a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (its "
                    "workers need mcpm-alloc installed)")
+    g.add_argument("--connect-timeout", type=number(0.0, strict=True), default=None,
+                   metavar="S", help=f"with --scheduler: seconds the scheduler has to accept "
+                   f"the connection, and again to answer as a Dask scheduler (default "
+                   f"{_CONNECT_TIMEOUT:g})")
     g.add_argument("--limit", type=count(0), default=None, metavar="N",
                    help="compute at most N cases in this run, then stop (rerun to go on)")
 
@@ -139,18 +151,65 @@ def _trajectory(args, spec: dict):
 def _engine(args, engine: dict) -> dict:
     scheduler = _pick(args.scheduler, engine, "scheduler")
     workers = _pick(args.workers, engine, "workers")
+    timeout = _pick(args.connect_timeout, engine, "connect_timeout")
     if scheduler is not None and workers is not None:
         raise UsageError("--workers applies to the embedded cluster, not to --scheduler")
+    if timeout is not None and scheduler is None:
+        raise UsageError("--connect-timeout applies to --scheduler ADDRESS")
     return {"scheduler": scheduler, "n_workers": workers, "limit": args.limit,
-            "verbose": bool(getattr(args, "verbose", False))}
+            "verbose": bool(getattr(args, "verbose", False)),
+            "connect_timeout": _CONNECT_TIMEOUT if timeout is None else float(timeout)}
 
 
-def _out_dir(args, suite: str):
-    from pathlib import Path
-
+def _out_dir(args, suite: str) -> Path:
+    """The output folder, checked before any work: a folder (or a path to create) in which
+    files can be created, its cache folder too."""
     out = Path(args.out) if args.out else Path.cwd() / "mcpm-study" / suite
-    check_output_dir(str(out))
+    option = "--out" if args.out else "the output folder"
+    check_output_dir(str(out), option)
+    check_output_dir(str(out / "cache"), option)
     return out
+
+
+@contextlib.contextmanager
+def _no_empty_folders(out: Path):
+    """On failure or interruption, remove the folders left empty: those of the cache, the
+    cache folder, and ``out`` and its parents where this command created them. A folder with
+    a file in it is kept (the cache is what a rerun resumes from)."""
+    created = [p for p in (out, *out.parents) if not p.exists()]  # deepest first
+    try:
+        yield
+    except BaseException:
+        cache = out / "cache"
+        with contextlib.suppress(OSError):
+            for sub in list(cache.iterdir()) if cache.is_dir() else ():
+                with contextlib.suppress(OSError):
+                    sub.rmdir()  # only an empty folder goes
+        for folder in (cache, *created):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+
+
+def _study_command(suite: str):
+    """A ``mcpm study`` command ``run(args, out)``: its output folder checked before any work
+    (:func:`_out_dir`), and no empty folder left when it fails (:func:`_no_empty_folders`)."""
+    def wrap(run):
+        @functools.wraps(run)
+        def command(args) -> int:
+            out = _out_dir(args, suite)
+            with _no_empty_folders(out):
+                return run(args, out)
+        return command
+    return wrap
+
+
+def _scheduler_usage(err, args) -> UsageError:
+    """A :class:`studies.cluster.SchedulerError` as a usage error naming where the address
+    came from."""
+    where = ("--scheduler" if args.scheduler is not None
+             else f"--study {args.study}: engine.scheduler")
+    return UsageError(f"{where} {err}")
 
 
 class _Display:
@@ -169,6 +228,11 @@ class _Display:
     def __call__(self, ev) -> None:
         if self.first is None:
             self.first = ev
+            for label, why in ev.rejected[:_NOTES]:
+                self._line(f"note: the cache entry of {label} {why}: computing it again")
+            if len(ev.rejected) > _NOTES:
+                self._line(f"note: {len(ev.rejected) - _NOTES} more cache entries not used: "
+                           f"computing them again")
             if self.terminal and ev.total > ev.done:
                 from tqdm.auto import tqdm
 
@@ -199,6 +263,10 @@ class _Display:
             self.bar = None
 
 
+_NOTES = 5
+"""Cache entries named one by one in the progress before the rest are counted."""
+
+
 def _clock(seconds: float) -> str:
     seconds = max(int(seconds), 0)
     h, rest = divmod(seconds, 3600)
@@ -206,10 +274,16 @@ def _clock(seconds: float) -> str:
     return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
-def _run(desc: str, func, **engine):
+def _run(desc: str, func, args, **engine):
+    """Run the study ``func`` with the progress display; no Dask scheduler at the address
+    given is a usage error."""
+    from studies.cluster import SchedulerError
+
     display = _Display(desc)
     try:
         return func(progress=display, **engine)
+    except SchedulerError as err:
+        raise _scheduler_usage(err, args) from None
     finally:
         display.close()
 
@@ -244,12 +318,12 @@ def _value_error(func):
 
 
 # ----------------------------------------------------------------------------- faults
-def run_faults(args) -> int:
+@_study_command("faults")
+def run_faults(args, out: Path) -> int:
     """``mcpm study faults``."""
     from .common import build_model, leg_array
 
     spec, engine = _file_section(args, "faults")
-    out = _out_dir(args, "faults")
     eng = _engine(args, engine)
     methods = (args.methods.split(",") if args.methods is not None
                else spec.get("methods", ["minmax"]))
@@ -291,7 +365,7 @@ def run_faults(args) -> int:
         w=500.0 if w is None else float(w), horizon=horizon or "trajectory",
         max_mutation=None if K is None else float(K), kinds=kinds))
     result = _run(f"faults {model.rows}x{model.cols}", lambda **kw: _value_error(
-        lambda: run_fault_study(study, out / "cache", **kw)), **eng)
+        lambda: run_fault_study(study, out / "cache", **kw)), args, **eng)
     code = _finish(result, out, write_fault_report)
     if result.engine.complete:
         for what, r in (("single-leg", result.worst_leg), ("module", result.worst_module)):
@@ -305,14 +379,14 @@ def run_faults(args) -> int:
 
 
 # ----------------------------------------------------------------------------- sizing
-def run_sizing(args) -> int:
+@_study_command("sizing")
+def run_sizing(args, out: Path) -> int:
     """``mcpm study sizing``."""
     from dynamics import parse_layout
 
     from .common import build_model
 
     spec, engine = _file_section(args, "sizing")
-    out = _out_dir(args, "sizing")
     eng = _engine(args, engine)
     layouts = (args.layouts.split(",") if args.layouts is not None
                else spec.get("layouts", ["1x2", "2x2", "2x3"]))
@@ -338,5 +412,6 @@ def run_sizing(args) -> int:
         name = {"payload_kg": "--payload", "max_mutation": "--max-mutation"}
         key, _, rest = str(err).partition(":")
         raise UsageError(f"{name.get(key, '--' + key)}:{rest}") from err
-    result = _run("sizing", lambda **kw: run_sizing_study(study, out / "cache", **kw), **eng)
+    result = _run("sizing", lambda **kw: run_sizing_study(study, out / "cache", **kw), args,
+                  **eng)
     return _finish(result, out, write_sizing_report)

@@ -7,18 +7,27 @@ writes each to the cache as it arrives (temporary file and :func:`os.replace`, s
 is whole or absent). A rerun therefore computes only what is missing, and an interrupted study
 resumes where it stopped.
 
-* Cluster: by default an embedded :class:`distributed.LocalCluster` of
+* Cache integrity: an entry holds the SHA-256 of its key and its row (:func:`entry_checksum`).
+  An entry that does not match it (edited by hand, damaged), that holds another case's key or
+  that is not JSON is not used: the case is computed again and the entry replaced, and the
+  report and the first progress event name it (``rejected``).
+* Cluster (:mod:`studies.cluster`): by default an embedded :class:`distributed.LocalCluster` of
   ``min(cases, cores)`` worker processes with one thread each (never more workers than the
   cores this process may use); ``scheduler="tcp://host:8786"`` connects to a running cluster
-  instead, and ``client=`` uses a :class:`distributed.Client` the caller owns.
+  instead, after checking within ``connect_timeout`` seconds that a Dask scheduler answers
+  there, and ``client=`` uses a :class:`distributed.Client` the caller owns.
 * Threads: each task runs with its BLAS and OpenMP pools limited to one thread
   (:func:`threadpoolctl.threadpool_limits`), and the embedded workers start with
   ``OMP_NUM_THREADS=OPENBLAS_NUM_THREADS=MKL_NUM_THREADS=1``, so ``w`` workers use ``w`` cores.
 * Failures: an exception inside a case is caught in the task and comes back as a failed
   :class:`CaseOutcome` with its error; the other cases go on. Failed cases are not cached (a
   rerun tries them again).
-* Logging: Dask's own loggers (``distributed``) are set to ERROR unless ``verbose``; Python
-  warnings raised inside a case are recorded in its cache file, not printed.
+* Interruption: :class:`KeyboardInterrupt` (or any exception) while the cases run ends the run
+  at once: the cases finished so far are in the cache, the embedded cluster is shut down in
+  order and quietly (:mod:`studies.cluster`), and the exception is passed on.
+* Logging: Dask's own loggers (``distributed``) are set to ERROR unless ``verbose``, and
+  silenced while a cluster shuts down; Python warnings raised inside a case are recorded in
+  its cache file, not printed.
 
 Dask is imported when the first case has to be computed, never at import.
 """
@@ -26,6 +35,7 @@ Dask is imported when the first case has to be computed, never at import.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import logging
 import os
@@ -37,13 +47,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .cases import canonical_json
+from .cluster import CONNECT_TIMEOUT, SchedulerError, held_signals, open_client
+
 __all__ = ["Task", "CaseOutcome", "EngineReport", "ProgressEvent", "run_cases", "usable_cores",
-           "CACHE_FORMAT"]
+           "entry_checksum", "SchedulerError", "CACHE_FORMAT"]
 
 _log = logging.getLogger(__name__)
 
-CACHE_FORMAT = 1
-"""Version of the cache files' layout."""
+CACHE_FORMAT = 2
+"""Version of the cache files' layout; an entry of another version is not read (its case is
+computed again)."""
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                 "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS")
 
@@ -113,6 +127,9 @@ class ProgressEvent:
     label : str
         The case that just finished (``""`` for the first event, sent before any computing).
     ok : bool
+    rejected : tuple of (str, str)
+        First event only: ``(label, why)`` of every cache entry found but not used (see
+        :attr:`EngineReport.rejected`); those cases are computed again.
     """
 
     done: int
@@ -121,6 +138,7 @@ class ProgressEvent:
     failed: int
     label: str = ""
     ok: bool = True
+    rejected: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -144,6 +162,10 @@ class EngineReport:
     wall_time : float [s]
     scheduler : str
         ``"local"`` (embedded cluster), the address given, ``"client"`` or ``"none"``.
+    rejected : tuple of (str, str)
+        ``(label, why)`` of every cache entry found but not used: its value does not match
+        its checksum, it holds another case, or it is not JSON. Those cases were computed
+        again (or, past ``limit``, are pending).
     """
 
     outcomes: tuple
@@ -154,6 +176,7 @@ class EngineReport:
     n_workers: int
     wall_time: float
     scheduler: str
+    rejected: tuple = ()
 
 
 # ----------------------------------------------------------------------------- cores, cache
@@ -169,19 +192,43 @@ def _cache_path(cache_dir: Path, key: str) -> Path:
     return cache_dir / key[:2] / f"{key}.json"
 
 
-def _load_cached(cache_dir: Path | None, task: Task) -> CaseOutcome | None:
-    """The cached outcome of ``task``, or ``None`` (absent, unreadable or another format)."""
+def entry_checksum(key: str, row) -> str:
+    """SHA-256 (hex) of the canonical JSON (:func:`studies.cases.canonical_json`) of a cache
+    entry's key and row: a changed value, or a value moved to another case's entry, no longer
+    matches it."""
+    return hashlib.sha256(canonical_json({"key": key, "row": row}).encode()).hexdigest()
+
+
+def _load_cached(cache_dir: Path | None, task: Task) -> tuple[CaseOutcome | None, str | None]:
+    """``(outcome, None)`` from the cache, or ``(None, why)`` for an entry found but not used,
+    or ``(None, None)`` when there is no entry (absent, or of another :data:`CACHE_FORMAT`)."""
     if cache_dir is None:
-        return None
+        return None, None
     path = _cache_path(cache_dir, task.key)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if data.get("format") != CACHE_FORMAT or data.get("key") != task.key or "row" not in data:
-        return None
-    return CaseOutcome(task.key, task.label, True, data["row"], None,
-                       float(data.get("seconds", 0.0)), cached=True)
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None, None
+    except OSError as err:
+        return None, f"cannot be read ({err.strerror or err})"
+    try:
+        data = json.loads(text)
+    except ValueError:
+        return None, "is not JSON"
+    if not isinstance(data, dict):
+        return None, "is not a cache entry"
+    if data.get("format") != CACHE_FORMAT:
+        return None, None
+    if data.get("key") != task.key:
+        return None, "holds another case"
+    if "row" not in data or data.get("checksum") != entry_checksum(task.key, data["row"]):
+        return None, "does not match its checksum"
+    try:
+        seconds = float(data.get("seconds", 0.0))
+    except (TypeError, ValueError):
+        return None, "does not match its checksum"
+    return CaseOutcome(task.key, task.label, True, data["row"], None, seconds,
+                       cached=True), None
 
 
 def _store(cache_dir: Path, task: Task, outcome: CaseOutcome, extra: dict) -> None:
@@ -189,7 +236,8 @@ def _store(cache_dir: Path, task: Task, outcome: CaseOutcome, extra: dict) -> No
     path = _cache_path(cache_dir, task.key)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = {"format": CACHE_FORMAT, "key": task.key, "label": task.label,
-            "inputs": task.inputs, "row": outcome.row, "seconds": outcome.seconds,
+            "inputs": task.inputs, "row": outcome.row,
+            "checksum": entry_checksum(task.key, outcome.row), "seconds": outcome.seconds,
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **extra}
     fd, tmp = tempfile.mkstemp(prefix=f".{task.key[:8]}.", suffix=".tmp", dir=path.parent)
     try:
@@ -254,49 +302,12 @@ def _quiet_dask(verbose: bool):
             logging.getLogger(n).setLevel(lv)
 
 
-@contextlib.contextmanager
-def _client(scheduler: str | None, client, n_workers: int, verbose: bool):
-    """``(client, n_workers, scheduler name)`` of the cluster to use; closes what it opened."""
-    if client is not None:
-        yield client, len(client.scheduler_info().get("workers", {})), "client"
-        return
-    from distributed import Client, LocalCluster
-
-    if scheduler is not None:
-        c = Client(scheduler, timeout="30s")
-        try:
-            yield c, len(c.scheduler_info().get("workers", {})), scheduler
-        finally:
-            c.close(timeout=5)
-        return
-    saved = dict(os.environ)
-    cluster = None
-    c = None
-    try:
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", scheduler_port=0,
-                               silence_logs=logging.WARNING if verbose else logging.ERROR)
-        c = Client(cluster)
-        yield c, n_workers, "local"
-    finally:
-        if c is not None:
-            with contextlib.suppress(Exception):
-                c.close(timeout=5)
-        if cluster is not None:
-            with contextlib.suppress(Exception):
-                cluster.close(timeout=5)
-        # the nanny writes its pre-spawn variables into this process's os.environ
-        for k in set(os.environ) - set(saved):
-            os.environ.pop(k, None)
-        os.environ.update(saved)
-
-
 # ----------------------------------------------------------------------------- run
 def run_cases(tasks: Sequence[Task], solve: Callable, shared=None, *,
               cache_dir: str | os.PathLike | None = None, scheduler: str | None = None,
               client=None, n_workers: int | None = None, limit: int | None = None,
               progress: Callable[[ProgressEvent], None] | None = None,
-              verbose: bool = False) -> EngineReport:
+              verbose: bool = False, connect_timeout: float = CONNECT_TIMEOUT) -> EngineReport:
     """Run ``solve(task.payload, shared)`` for every task not in the cache, on Dask.
 
     Parameters
@@ -328,7 +339,10 @@ def run_cases(tasks: Sequence[Task], solve: Callable, shared=None, *,
         Receives a :class:`ProgressEvent` before the first case is computed and after each
         case.
     verbose : bool
-        Let Dask log its warnings.
+        Let Dask log its warnings (also while a cluster shuts down).
+    connect_timeout : float
+        With ``scheduler``: seconds the scheduler has to accept the connection, and again to
+        answer who it is (:func:`studies.cluster.identify_scheduler`).
 
     Returns
     -------
@@ -338,9 +352,13 @@ def run_cases(tasks: Sequence[Task], solve: Callable, shared=None, *,
     ------
     ValueError
         Duplicate keys, ``client`` together with ``scheduler``, or ``n_workers < 1``.
+    SchedulerError
+        ``scheduler`` given and no Dask scheduler answers there within ``connect_timeout``
+        (raised only when a case has to be computed).
     KeyboardInterrupt
-        Passed on after the pending tasks are cancelled and the embedded cluster is closed;
-        every case finished before it is in the cache.
+        Passed on (as any exception raised while the cases run) after the embedded cluster is
+        shut down, or the pending tasks of the caller's client are cancelled; every case
+        finished before it is in the cache.
     """
     t_start = time.perf_counter()
     keys = [t.key for t in tasks]
@@ -352,22 +370,26 @@ def run_cases(tasks: Sequence[Task], solve: Callable, shared=None, *,
         raise ValueError(f"run_cases: n_workers must be >= 1, got {n_workers}")
     cache = None if cache_dir is None else Path(cache_dir)
     outcomes: dict[str, CaseOutcome] = {}
+    rejected = []
     for t in tasks:
-        hit = _load_cached(cache, t)
+        hit, why = _load_cached(cache, t)
         if hit is not None:
             outcomes[t.key] = hit
+        elif why is not None:
+            rejected.append((t.label, why))
+            _log.info("studies: the cache entry of %s %s: computing it again", t.label, why)
     n_cached = len(outcomes)
     todo = [t for t in tasks if t.key not in outcomes]
     if limit is not None:
         todo = todo[:max(int(limit), 0)]
     state = {"failed": 0}
 
-    def tell(label: str = "", ok: bool = True) -> None:
+    def tell(label: str = "", ok: bool = True, first: bool = False) -> None:
         if progress is not None:
             progress(ProgressEvent(len(outcomes), len(tasks), n_cached, state["failed"],
-                                   label, ok))
+                                   label, ok, tuple(rejected) if first else ()))
 
-    tell()
+    tell(first=True)
     used, where = 0, "none"
     if todo:
         cores = usable_cores()
@@ -375,36 +397,55 @@ def run_cases(tasks: Sequence[Task], solve: Callable, shared=None, *,
         if n_workers is not None and n_workers > cores:
             _log.info("studies: %d workers asked for, %d cores available: using %d",
                       n_workers, cores, cores)
-        with _quiet_dask(verbose), _client(scheduler, client, want, verbose) as (c, used,
-                                                                                   where):
-            _compute(c, todo, solve, shared, cache, outcomes, state, tell)
+        with _quiet_dask(verbose), open_client(scheduler, client, want, verbose,
+                                               connect_timeout) as (c, used, where):
+            _compute(c, todo, solve, shared, cache, outcomes, state, tell,
+                     release=client is not None)
     ordered = tuple(outcomes.get(k) for k in keys)
     return EngineReport(ordered, len(outcomes) - n_cached, n_cached, state["failed"],
                         all(o is not None for o in ordered), used,
-                        time.perf_counter() - t_start, where)
+                        time.perf_counter() - t_start, where, tuple(rejected))
 
 
-def _compute(client, todo, solve, shared, cache, outcomes, state, tell) -> None:
-    """Submit ``todo``, gather as completed, store each outcome; cancel the rest on exit."""
+def _error_result(err) -> dict:
+    """The result of a task that did not return: the worker died, or it could not run."""
+    text = " ".join(str(err).split())
+    name = type(err).__name__ if isinstance(err, BaseException) else "Error"
+    return {"ok": False, "row": None, "seconds": 0.0, "warnings": [],
+            "error": f"{name}: {text}" if text else name}
+
+
+def _compute(client, todo, solve, shared, cache, outcomes, state, tell, release) -> None:
+    """Submit ``todo``, gather the results as they complete, store each outcome as it comes.
+
+    The results are gathered by :func:`distributed.as_completed` in the client's event loop,
+    so that the main thread only waits on a condition and an interruption never lands inside
+    one of Dask's blocking calls. With ``release`` (the caller's client, which stays open),
+    the futures still pending and the shared data are cancelled on the way out; the engine's
+    own clients are closed, which releases them.
+    """
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:8]
-    shared_ref = client.scatter(shared) if shared is not None else None
-    by_key = {}
     futures = []
-    for t in todo:
-        f = client.submit(_execute, solve, t.payload, shared_ref, key=f"case-{t.key}-{token}",
-                          pure=False, retries=0)
-        by_key[f.key] = t
-        futures.append(f)
+    shared_ref = None
+    aborted = False
     try:
-        for fut in as_completed(futures):
+        by_key = {}
+        with held_signals():
+            shared_ref = client.scatter(shared) if shared is not None else None
+            for t in todo:
+                f = client.submit(_execute, solve, t.payload, shared_ref,
+                                  key=f"case-{t.key}-{token}", pure=False, retries=0)
+                by_key[f.key] = t
+                futures.append(f)
+            results = as_completed(futures, with_results=True, raise_errors=False)
+        for fut, res in results:
             task = by_key[fut.key]
-            try:
-                res = fut.result()
-            except Exception as err:  # the worker died or the task could not run
-                res = {"ok": False, "row": None, "seconds": 0.0, "warnings": [],
-                       "error": f"{type(err).__name__}: {' '.join(str(err).split())}"}
+            if fut.status != "finished" or not isinstance(res, dict):
+                # a failed future's result is (type, exception, traceback); a cancelled one's
+                # is the CancelledError
+                res = _error_result(res[1] if isinstance(res, tuple) and len(res) == 3 else res)
             outcome = CaseOutcome(task.key, task.label, res["ok"], res["row"], res["error"],
                                   float(res["seconds"]))
             if outcome.ok and cache is not None:
@@ -416,11 +457,15 @@ def _compute(client, todo, solve, shared, cache, outcomes, state, tell) -> None:
             outcomes[task.key] = outcome
             tell(task.label, outcome.ok)
             fut.release()
+    except BaseException:
+        aborted = True
+        raise
     finally:
-        pending = [f for f in futures if not f.done()]
-        if pending:
-            with contextlib.suppress(Exception):
-                client.cancel(pending)
-        if shared_ref is not None:
-            with contextlib.suppress(Exception):
-                client.cancel([shared_ref] if not isinstance(shared_ref, list) else shared_ref)
+        if release:
+            with held_signals(act=not aborted):
+                pending = [f for f in futures if not f.done()]
+                if shared_ref is not None:
+                    pending.extend(shared_ref if isinstance(shared_ref, list) else [shared_ref])
+                if pending:
+                    with contextlib.suppress(Exception):
+                        client.cancel(pending)

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .cases import array_digest, case_key, settings_dict
+from .cluster import CONNECT_TIMEOUT
 from .engine import EngineReport, Task, run_cases
 
 __all__ = ["FaultCase", "FaultStudy", "FaultStudyResult", "fault_cases", "fault_forces",
@@ -349,7 +350,8 @@ def _worst(rows, kind: str) -> dict | None:
 def run_fault_study(study: FaultStudy, cache_dir: str | os.PathLike | None = None, *,
                     scheduler: str | None = None, client=None, n_workers: int | None = None,
                     limit: int | None = None, progress=None,
-                    verbose: bool = False) -> FaultStudyResult:
+                    verbose: bool = False,
+                    connect_timeout: float = CONNECT_TIMEOUT) -> FaultStudyResult:
     """Run a fault study on Dask (:func:`studies.engine.run_cases`).
 
     Parameters
@@ -357,7 +359,7 @@ def run_fault_study(study: FaultStudy, cache_dir: str | os.PathLike | None = Non
     study : FaultStudy
     cache_dir : path, optional
         The case cache (a rerun computes only the cases missing from it).
-    scheduler, client, n_workers, limit, progress, verbose
+    scheduler, client, n_workers, limit, progress, verbose, connect_timeout
         As :func:`studies.engine.run_cases`.
 
     Returns
@@ -390,7 +392,7 @@ def run_fault_study(study: FaultStudy, cache_dir: str | os.PathLike | None = Non
                           {"case": inputs["case"], "study": "faults"}))
     report = run_cases(tasks, solve_fault_case, shared, cache_dir=cache_dir,
                        scheduler=scheduler, client=client, n_workers=n_workers, limit=limit,
-                       progress=progress, verbose=verbose)
+                       progress=progress, verbose=verbose, connect_timeout=connect_timeout)
     columns = (*FAULT_COLUMNS, *_method_columns(study.methods), "status", "error")
     rows = []
     for c, out in zip(cases, report.outcomes, strict=True):

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .cases import array_digest, case_key, settings_dict
+from .cluster import CONNECT_TIMEOUT
 from .engine import EngineReport, Task, run_cases
 
 __all__ = ["SizingCell", "SizingStudy", "SizingStudyResult", "sizing_cells", "solve_sizing_cell",
@@ -217,7 +218,8 @@ def _rated(row: dict, rating: float) -> dict:
 def run_sizing_study(study: SizingStudy, cache_dir: str | os.PathLike | None = None, *,
                      scheduler: str | None = None, client=None, n_workers: int | None = None,
                      limit: int | None = None, progress=None,
-                     verbose: bool = False) -> SizingStudyResult:
+                     verbose: bool = False,
+                     connect_timeout: float = CONNECT_TIMEOUT) -> SizingStudyResult:
     """Run a sizing study on Dask (:func:`studies.engine.run_cases`), one task per cell.
 
     Parameters as :func:`studies.faults.run_fault_study`. A cell whose machine cannot follow
@@ -239,7 +241,8 @@ def run_sizing_study(study: SizingStudy, cache_dir: str | os.PathLike | None = N
                                                          "study": "sizing"}))
     report = run_cases(tasks, solve_sizing_cell, _Shared(study.model, tr, study.settings),
                        cache_dir=cache_dir, scheduler=scheduler, client=client,
-                       n_workers=n_workers, limit=limit, progress=progress, verbose=verbose)
+                       n_workers=n_workers, limit=limit, progress=progress, verbose=verbose,
+                       connect_timeout=connect_timeout)
     rows = []
     for c, out in zip(cells, report.outcomes, strict=True):
         base = {"layout": f"{c.layout[0]}x{c.layout[1]}", "payload_kg": c.payload_kg,

@@ -29,6 +29,7 @@ relative to the study file's folder. docs/studies.md has an example::
     [engine]
     workers = 2                     # embedded cluster size (at most the cores)
     scheduler = "tcp://10.0.0.5:8786"
+    connect_timeout = 5.0           # [s] for the scheduler to connect, and to answer
 
 A wrong key, type or value raises :class:`StudyFileError` naming the file and the dotted key.
 """
@@ -92,6 +93,7 @@ SCHEMA = {
         "workers": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1,
                     "an integer >= 1"),
         "scheduler": (_str, "a scheduler address such as \"tcp://host:8786\""),
+        "connect_timeout": (lambda v: _num(v) and v > 0, "a number of seconds > 0"),
     },
 }
 """Sections, keys, their checks and what they must be."""

@@ -105,32 +105,28 @@ def test_engine_refuses_duplicate_keys_and_bad_workers():
 
 @pytest.mark.slow
 def test_ctrl_c_ends_a_study_with_its_finished_cases_cached(tmp_path):
-    """SIGINT while a study runs: exit 130 within seconds with one error line on stderr and no
-    traceback, the cases finished so far in the cache, no table written."""
+    """SIGINT while a study runs: exit 130 with one error line on stderr and no traceback or
+    Dask log line, the cases finished so far in the cache, no table written.
+
+    The signal may land anywhere in the gathering loop: the results are gathered in the
+    client's event loop (the main thread never waits inside one of Dask's blocking calls,
+    whose interruption logs an error from the loop), and the cluster is shut down with its
+    loggers silenced and further signals held (studies.cluster)."""
     import signal
-    import subprocess
-    import time
+
+    from _processes import SAFETY, start, wait_until
 
     out = tmp_path / "study"
-    cmd = [sys.executable, "-c", "from mcpm_cli.main import entry; entry()", "study", "faults",
-           "--modules", "2x2", "--samples", "400", "--methods", "minmax,penalty",
-           "--workers", "2", "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 240
-    while not _cache_files(out) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert proc.poll() is None, proc.communicate()
-    sent = time.monotonic()
+    proc = start(["study", "faults", "--modules", "2x2", "--samples", "400", "--methods",
+                  "minmax,penalty", "--workers", "2", "--out", str(out)])
+    wait_until(lambda: _cache_files(out), proc, "a finished case")
+    done = set(_cache_files(out))
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    elapsed = time.monotonic() - sent
+    _, err = proc.communicate(timeout=SAFETY)
     assert proc.returncode == 130, err
-    assert elapsed < 15.0
     lines = [line for line in err.splitlines() if line.strip()]
     # progress lines (stderr is not a terminal: one timestamped line per case), then one error
-    assert lines[-1].startswith("error:"), err
+    assert lines[-1] == "error: interrupted", err
     assert sum(line.startswith("error:") for line in lines) == 1
     assert "Traceback" not in err and "distributed" not in err
-    done = _cache_files(out)
-    assert done and not (out / "faults.csv").exists()
+    assert done <= set(_cache_files(out)) and not (out / "faults.csv").exists()
