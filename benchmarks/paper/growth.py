@@ -26,7 +26,7 @@ from ..common import (
 )
 from .config import COARSE_SAMPLES, FAST_GAP, GROWTH_GAP_TOL, BenchmarkConfig
 from .reports import growth_markdown
-from .stages import growth_works
+from .stages import growth_cases, growth_works
 
 __all__ = ["MEMORY_NOTE", "growth_case", "growth_cases", "run_growth", "estimate",
            "run_growth_benchmark"]
@@ -121,19 +121,6 @@ def estimate(done: dict, horizon: str, T: int, n: int) -> dict | None:
                 ft = (T / T0) ** power * (p / p0) ** 3
     return {"solve_s": r["solve_s"] * ft, "peak_rss_delta_mb": r["peak_rss_delta_mb"] * fm,
             "estimated_from": f"T={T0}, n={n0}"}
-
-
-def growth_cases(cfg: BenchmarkConfig) -> list[tuple[str, int, str]]:
-    """``(layout, T, horizon)`` of every growth case of ``cfg``, in the order they are run:
-    the lengths of ``cfg.growth_T_layout``, then the layouts at T = 628. Horizons: ``step``,
-    ``trajectory`` (exact, both stages), ``fast`` (``allocate(..., gap=FAST_GAP)``) and, for
-    the lengths, ``coarse`` (one coarse problem of ``COARSE_SAMPLES`` samples, certified)."""
-    tl = cfg.growth_T_layout
-    hzs = ("step", "trajectory", "fast")
-    cases = [(tl, T, hz) for T in cfg.growth_T for hz in hzs + ("coarse",)]
-    cases += [(lay, 628, hz) for lay in cfg.growth_layouts for hz in hzs
-              if lay != tl or 628 not in cfg.growth_T]
-    return cases
 
 
 def run_growth(cfg: BenchmarkConfig, rep: Reporter, deadline: float,

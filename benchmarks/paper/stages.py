@@ -23,6 +23,7 @@ __all__ = [
     "front_point_work",
     "front_search_work",
     "growth_case_work",
+    "growth_cases",
     "growth_works",
     "linprog_work",
     "pso_work",
@@ -111,11 +112,22 @@ def growth_case_work(cfg: BenchmarkConfig, layout: str, T: int, horizon: str) ->
     return min(_SPAWN_S + 0.4 + build + solve, cfg.growth_case_timeout_s)
 
 
+def growth_cases(cfg: BenchmarkConfig) -> list[tuple[str, int, str]]:
+    """``(layout, T, horizon)`` of every growth case of ``cfg``, in the order they are run:
+    the lengths of ``cfg.growth_T_layout``, then the layouts at T = 628. Horizons: ``step``,
+    ``trajectory`` (exact, both stages), ``fast`` (``allocate(..., gap=FAST_GAP)``) and, for
+    the lengths, ``coarse`` (one coarse problem of ``COARSE_SAMPLES`` samples, certified)."""
+    tl = cfg.growth_T_layout
+    hzs = ("step", "trajectory", "fast")
+    cases = [(tl, T, hz) for T in cfg.growth_T for hz in hzs + ("coarse",)]
+    cases += [(lay, 628, hz) for lay in cfg.growth_layouts for hz in hzs
+              if lay != tl or 628 not in cfg.growth_T]
+    return cases
+
+
 def growth_works(cfg: BenchmarkConfig, budget_s: float | None = None) -> dict:
     """``{(layout, T, horizon): work}`` of every growth case; scaled down to sum to
     ``budget_s`` (the study's budget) when they exceed it."""
-    from .growth import growth_cases
-
     works = {c: growth_case_work(cfg, *c) for c in growth_cases(cfg)}
     total = sum(works.values())
     if budget_s is not None and math.isfinite(budget_s) and total > budget_s > 0:
