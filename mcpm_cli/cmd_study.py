@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from .common import UsageError, check_output_dir, count, number
+from .common import UsageError, check_output_dir, count, number, option_type, option_value
 
 __all__ = ["add_parser", "run_faults", "run_sizing"]
 
@@ -37,7 +37,7 @@ def _add_common(p: argparse.ArgumentParser, suite: str) -> None:
                    "paper's model)")
     p.add_argument("--trajectory", metavar="FILE", help="trajectory CSV (default: the paper's "
                    "Eq. (27))")
-    p.add_argument("--samples", type=count(2), default=None, metavar="N",
+    p.add_argument("--samples", type=option_type("--samples"), default=None, metavar="N",
                    help="resample the trajectory to N uniform samples")
     p.add_argument("--out", metavar="DIR", default=None,
                    help=f"output folder: tables, figures and the case cache (default "
@@ -80,10 +80,12 @@ def add_parser(sub):
     f.add_argument("--upper", help="upper force bound [N], scalar or per leg; default 3000")
     f.add_argument("--methods", default=None, metavar="LIST",
                    help="comma-separated: minmax (always), penalty, constrained")
-    f.add_argument("--w", type=number(0.0), default=None, help="penalty weight (default 500)")
+    f.add_argument("--w", type=option_type("--w"), default=None,
+                   help="penalty weight (default 500)")
     f.add_argument("--horizon", choices=["trajectory", "step"], default=None,
                    help="penalty horizon (default trajectory)")
-    f.add_argument("--max-mutation", type=number(0.0, strict=True), default=None, metavar="K",
+    f.add_argument("--max-mutation", type=option_type("--max-mutation"), default=None,
+                   metavar="K",
                    help="K [N] of the constrained form")
     f.add_argument("--only", choices=["leg", "module"], default=None,
                    help="only single-leg or only module failures")
@@ -145,6 +147,8 @@ def _trajectory(args, spec: dict):
     path = _pick(args.trajectory, spec, "trajectory")
     traj = read_trajectory_csv(path) if path else paper_trajectory()
     samples = _pick(args.samples, spec, "samples")
+    if samples is not None and args.samples is None:
+        samples = option_value("--samples", samples)  # from the study file: the same range
     return traj.resample(samples) if samples else traj
 
 
@@ -336,7 +340,11 @@ def run_faults(args, out: Path) -> int:
         raise UsageError("--methods constrained needs --max-mutation K")
     if K is not None and "constrained" not in methods:
         raise UsageError("--max-mutation applies to --methods constrained")
+    if K is not None and args.max_mutation is None:
+        K = option_value("--max-mutation", K)  # from the study file: the same range
     w = _pick(args.w, spec, "w")
+    if w is not None and args.w is None:
+        w = option_value("--w", w)
     horizon = _pick(args.horizon, spec, "horizon")
     if (w is not None or horizon is not None) and "penalty" not in methods:
         raise UsageError(f"--{'w' if w is not None else 'horizon'} applies to --methods "
@@ -353,7 +361,7 @@ def run_faults(args, out: Path) -> int:
         value = spec.get(key, default)
         if isinstance(value, list):
             return leg_array(",".join(repr(float(v)) for v in value), n, key)
-        return float(value)
+        return leg_array(repr(float(value)), n, key)  # the same checks as on the command line
 
     lower, upper = bound(args.lower, "lower", -3000.0), bound(args.upper, "upper", 3000.0)
     kinds = ((args.only,) if args.only else tuple(spec.get("kinds", ("leg", "module"))))

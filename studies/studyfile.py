@@ -110,17 +110,11 @@ def load_study_file(path) -> dict:
         The file cannot be read, is not UTF-8 TOML, or holds an unknown section or key or a
         value of the wrong type; the message names the file and the dotted key.
     """
+    from dynamics.textfile import read_text
+
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as err:
-        raise StudyFileError(f"{path}: cannot read ({err.strerror or err})") from err
-    if b"\0" in raw:
-        raise StudyFileError(f"{path}: binary file, expected TOML text")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise StudyFileError(f"{path}: not UTF-8 text") from err
+    # a regular file within the size limit, read in chunks (Ctrl-C works), UTF-8 without NUL
+    text = read_text(path, lambda why: StudyFileError(f"{path}: {why}"), what="a study file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

@@ -264,20 +264,30 @@ def test_toml_integers_are_numbers(tmp_path, capfd):
 
 
 # ----------------------------------------------------------------------------- 5. option ranges
-COMMANDS = ("allocate", "search-w", "cosim", "trajectory")
-"""The commands whose numeric options :func:`test_every_numeric_option_has_one_range` checks."""
+COMMANDS = ("allocate", "search-w", "cosim", "trajectory", "study")
+"""The commands whose numeric options :func:`test_every_numeric_option_has_one_range` checks
+(with their subcommands, e.g. ``study faults``)."""
+_OWN_RANGES = {"--workers", "--limit", "--connect-timeout", "--rating", "--case-timeout"}
+"""Options of one command only, whose range is theirs alone."""
 
 
 def _numeric_options():
     """``(command, flag, type)`` of every option of COMMANDS that takes a numeric type."""
     from mcpm_cli.main import build_parser
 
+    def walk(name, parser):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub_parser in action.choices.items():
+                    yield from walk(f"{name} {sub_name}", sub_parser)
+            elif getattr(action.type, "__name__", None) in ("number", "count"):
+                for flag in action.option_strings:
+                    if flag not in _OWN_RANGES:
+                        yield name, flag, action.type
+
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     for command in COMMANDS:
-        for action in sub.choices[command]._actions:
-            if getattr(action.type, "__name__", None) in ("number", "count"):
-                for flag in action.option_strings:
-                    yield command, flag, action.type
+        yield from walk(command, sub.choices[command])
 
 
 def test_every_numeric_option_has_one_range():
