@@ -10,7 +10,6 @@ import argparse
 import contextlib
 import functools
 import sys
-import time
 from pathlib import Path
 
 from .common import UsageError, check_output_dir, count, number, option_type, option_value
@@ -217,65 +216,55 @@ def _scheduler_usage(err, args) -> UsageError:
 
 
 class _Display:
-    """Progress of a study on stderr: a bar with the total and the ETA on a terminal, a
-    timestamped line per case otherwise."""
+    """Progress of a study on stderr (:mod:`allocator.progress`): a bar with the total and the
+    ETA on a terminal; otherwise lines, at most one every few seconds and one at least every
+    few seconds while a case runs. The ETA is the cases left over the rate measured on the
+    cases computed so far (cached cases count as done); cache notes are lines of their own."""
 
     def __init__(self, desc: str):
-        from allocator.progress import usable_terminal
-
         self.desc = desc
-        self.bar = None
-        self.terminal = usable_terminal(sys.stderr)
-        self.t0 = time.perf_counter()
-        self.first = None
+        self.show = None
 
     def __call__(self, ev) -> None:
-        if self.first is None:
-            self.first = ev
+        if self.show is None:  # the first event: the cases found in the cache
+            self.show = _progress(self.desc, ev.total - ev.done)
             for label, why in ev.rejected[:_NOTES]:
-                self._line(f"note: the cache entry of {label} {why}: computing it again")
+                self.show.note(f"note: the cache entry of {label} {why}: computing it again")
             if len(ev.rejected) > _NOTES:
-                self._line(f"note: {len(ev.rejected) - _NOTES} more cache entries not used: "
-                           f"computing them again")
-            if self.terminal and ev.total > ev.done:
-                from tqdm.auto import tqdm
-
-                self.bar = tqdm(desc=self.desc, total=ev.total, initial=ev.done, unit="case",
-                                file=sys.stderr, dynamic_ncols=True, leave=True)
-            elif ev.done:
-                self._line(f"{ev.done}/{ev.total} cases from the cache")
+                self.show.note(f"note: {len(ev.rejected) - _NOTES} more cache entries not "
+                               f"used: computing them again")
+            if ev.done:
+                self.show.note(f"{ev.done}/{ev.total} cases from the cache")
             return
-        if self.bar is not None:
-            self.bar.set_postfix_str(f"{ev.label}{'' if ev.ok else ' FAILED'}"
-                                     f"{f', {ev.failed} failed' if ev.failed else ''}")
-            self.bar.update(1)
-            return
-        computed = ev.done - self.first.done
-        elapsed = time.perf_counter() - self.t0
-        eta = elapsed / computed * (ev.total - ev.done) if computed else 0.0
-        self._line(f"{ev.done}/{ev.total} {ev.label} {'ok' if ev.ok else 'FAILED'} "
-                   f"(ETA {_clock(eta)})")
+        failed = f", {ev.failed} failed" if ev.failed else ""
+        self.show.advance(1, f"{ev.label} {'ok' if ev.ok else 'FAILED'}{failed}")
 
-    def _line(self, text: str) -> None:
-        stamp = time.strftime("%H:%M:%S")
-        print(f"[{stamp} +{_clock(time.perf_counter() - self.t0)}] {text}", file=sys.stderr,
-              flush=True)
+    def close(self, completed: bool = True) -> None:
+        if self.show is not None:
+            self.show.close(completed)
 
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
+
+def _progress(desc: str, cases: int):
+    from allocator.progress import (
+        ProgressBar,
+        ProgressLines,
+        ProgressMeter,
+        stream_writer,
+        usable_terminal,
+    )
+
+    meter = ProgressMeter(total=max(cases, 0))
+    if usable_terminal(sys.stderr):
+        try:
+            return ProgressBar(desc, meter, unit="cases")
+        except ImportError:
+            pass
+    return ProgressLines(stream_writer(sys.stderr), meter, desc=f"{desc}: ", unit="cases",
+                         closing_line=True)
 
 
 _NOTES = 5
 """Cache entries named one by one in the progress before the rest are counted."""
-
-
-def _clock(seconds: float) -> str:
-    seconds = max(int(seconds), 0)
-    h, rest = divmod(seconds, 3600)
-    m, s = divmod(rest, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
 def _run(desc: str, func, args, **engine):
@@ -284,12 +273,15 @@ def _run(desc: str, func, args, **engine):
     from studies.cluster import SchedulerError
 
     display = _Display(desc)
+    completed = False
     try:
-        return func(progress=display, **engine)
+        out = func(progress=display, **engine)
+        completed = True
+        return out
     except SchedulerError as err:
         raise _scheduler_usage(err, args) from None
     finally:
-        display.close()
+        display.close(completed)
 
 
 def _finish(result, out, write) -> int:
