@@ -22,6 +22,7 @@ from .common import (
     option_usage,
     uses_banded_ipm,
 )
+from .memory import check_allocation
 
 
 def add_parser(sub):
@@ -48,6 +49,7 @@ def run(args) -> int:
     if uses_banded_ipm(args.method, kw):
         announce_compilation()
     problem, dyn, times = build_problem(args, args.lower, args.upper, args.leg_max_mutation)
+    check_allocation(args, problem, args.method, kw)  # the estimate, before any large array
     try:
         res = allocate(problem, args.method, **kw)  # progress bars on a usable terminal
     except InvalidProblemError as err:

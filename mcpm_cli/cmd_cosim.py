@@ -30,6 +30,7 @@ from .common import (
     option_type,
     option_usage,
 )
+from .memory import check_allocation
 
 __all__ = ["add_parser", "run"]
 
@@ -107,6 +108,7 @@ def _forces(args, model, traj, problem):
 
     method = args.method or "penalty"
     kw = allocation_kwargs(args, method, w_default=500.0)
+    check_allocation(args, problem, method, kw)  # the estimate, before any large array
     try:
         res = allocate(problem, method, **kw)  # progress bars on a usable terminal
     except InvalidProblemError as err:

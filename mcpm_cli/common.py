@@ -23,9 +23,12 @@ from dynamics import (
     parse_layout,
     read_trajectory_csv,
 )
+from dynamics.errors import ConfigError
 from dynamics.forcefile import FORCE_MAX
 from dynamics.textfile import OutputPathError, folder_problem, output_problem
 from dynamics.trajectory import MAX_SAMPLES
+
+from .memory import add_memory_argument, allocation_settings, memory_limit
 
 __all__ = ["add_model_arguments", "add_allocation_arguments", "add_rate_arguments",
            "add_pso_arguments", "allocation_kwargs", "pso_options", "option_usage",
@@ -153,6 +156,7 @@ def add_model_arguments(parser: argparse.ArgumentParser, trajectory: bool = True
     if trajectory:
         parser.add_argument("--trajectory", metavar="FILE", help="trajectory CSV (default: "
                             "the paper's Eq. (27))")
+        add_memory_argument(parser)
 
 
 METHOD_CHOICES = ["mp", "least_norm", "minmax", "penalty", "constrained"]
@@ -275,6 +279,7 @@ def allocation_kwargs(args, method: str, w_default: float = 0.0) -> dict:
         kw["solver"] = args.solver
     if getattr(args, "gap", None) is not None:
         kw["gap"] = args.gap
+    allocation_settings(args, kw)
     return kw
 
 
@@ -442,7 +447,12 @@ def build_problem(args, lower=None, upper=None, max_mutation=None):
     traj = read_trajectory_csv(path) if path else paper_trajectory()
     period = sample_period(traj.t, path, _rates_given(args))
     t1 = time.perf_counter()
-    dyn = inverse_dynamics(model, traj)
+    try:
+        dyn = inverse_dynamics(model, traj, memory_limit=memory_limit(args))
+    except ConfigError as err:
+        if err.key != "trajectory" or "estimated" not in str(err):
+            raise
+        raise UsageError(f"memory: {str(err).split(': ', 1)[-1]}") from None
     t2 = time.perf_counter()
     n = model.n_legs
     limits = {"--lower": leg_array(lower, n, "lower"), "--upper": leg_array(upper, n, "upper"),

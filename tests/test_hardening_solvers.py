@@ -158,3 +158,47 @@ def test_a_layout_or_trajectory_too_large_for_the_machine_is_refused():
         MCPM(rows=10**6, cols=10**6)
     with pytest.raises(ConfigError, match="trajectory.*estimated"):
         inverse_dynamics(paper_model("1x2"), paper_trajectory(), memory_limit=1e5)
+
+
+# ----------------------------------------------------------------------------- command line
+def test_every_command_refuses_an_estimate_beyond_the_memory_limit(tmp_path, capfd):
+    """``mcpm model`` of a layout that cannot fit, ``mcpm allocate`` whose inverse dynamics
+    or solve exceeds ``--memory-limit``: exit 2, one line with the estimate, no file."""
+    from _cli import one_error_line, run
+
+    out = tmp_path / "f.csv"
+    cases = [
+        (["model", "--modules", "1000000x1000000"], "layout: .* needs an estimated"),
+        (["allocate", "--modules", "2x2", "--method", "minmax", "--memory-limit", "0.001",
+          "--out", str(out)], "memory: the inverse dynamics .* needs an estimated"),
+        (["allocate", "--modules", "6x6", "--method", "penalty", "--w", "500", "--horizon",
+          "trajectory", "--memory-limit", "1", "--out", str(out)],
+         r"memory: the allocation \(penalty, trajectory horizon, 628 samples, 216 legs\) "
+         r"needs an estimated [\d.]+ GB, more than the --memory-limit of 1 GB"),
+    ]
+    import re
+
+    for argv, pattern in cases:
+        code, stdout, err = run(argv, capfd)
+        assert code == 2 and stdout == "", err
+        assert re.search(pattern, one_error_line(err)), err
+        assert not out.exists() and list(tmp_path.iterdir()) == []
+    code, _, err = run(["allocate", "--method", "minmax", "--memory-limit", "0",
+                        "--out", str(out)], capfd)
+    assert code == 2 and "--memory-limit" in one_error_line(err)
+
+
+def test_a_large_estimate_that_fits_is_stated_before_the_work(monkeypatch, capsys,
+                                                              paper_problem):
+    import argparse
+
+    from allocator import resources
+    from mcpm_cli import memory
+
+    monkeypatch.setattr(resources, "allocation_memory", lambda *a, **k: 2.5e9)
+    args = argparse.Namespace(memory_limit=10.0)
+    kw = {"horizon": "trajectory", "w": 500.0}
+    memory.allocation_settings(args, kw)
+    assert kw["settings"].memory_limit == 10e9
+    memory.check_allocation(args, paper_problem("1x2"), "penalty", kw)
+    assert "needs an estimated 2.5 GB of memory" in capsys.readouterr().err
