@@ -17,8 +17,8 @@
 Each suite writes into ``--out DIR``, by default ``./mcpm-bench/<suite>`` in the current
 directory. Progress goes to stderr: on a terminal a bar with the number of stages, the ETA and
 the running stage's time, redrawn every second; otherwise (not a terminal, or one of size
-0 x 0) a timestamped line per stage, and one every 30 s while a stage runs
-(:func:`benchmarks.common.stage_display`).
+0 x 0) timestamped lines, at most one every 3 s and one at least every 8 s while a stage
+runs (:func:`benchmarks.common.stage_display`).
 """
 
 from __future__ import annotations
