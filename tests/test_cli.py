@@ -132,7 +132,7 @@ def test_ctrl_c_exits_130_with_one_line_and_no_file(tmp_path):
     assert proc.returncode == 130
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert lines[-1] == "error: interrupted", err  # after the solve's progress lines, if any
-    assert all(ln.startswith("INFO allocator.progress: ") for ln in lines[:-1]), err
+    assert all(ln.startswith(("INFO allocator.progress: ", "note: ")) for ln in lines[:-1]), err
     assert not any("done in" in ln for ln in lines), err  # an interrupted run did not finish
     assert not out.exists() and not list(tmp_path.glob("*.tmp"))
 

@@ -97,7 +97,7 @@ def test_an_ignored_termination_signal_stays_ignored(tmp_path, capfd):
 def test_a_signal_ends_a_long_solve_without_a_partial_file(signum, tmp_path):
     """2 x 2 on 20,000 samples, whole trajectory (about a minute, both stages in threads):
     the signal, sent once the solve has used 4 s of CPU, ends it with one error line (after
-    the progress lines of the solve so far) and its exit code, and no force file or temporary
+    the memory note and the progress lines of the solve so far) and its exit code, and no force file or temporary
     file is left."""
     from mcpm_cli.main import main
 
@@ -115,7 +115,7 @@ def test_a_signal_ends_a_long_solve_without_a_partial_file(signum, tmp_path):
     assert proc.returncode == code, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert lines[-1] == line, err  # after the solve's progress lines (stderr is a pipe)
-    assert all(ln.startswith("INFO allocator.progress: ") for ln in lines[:-1]), err
+    assert all(ln.startswith(("INFO allocator.progress: ", "note: ")) for ln in lines[:-1]), err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv"]
 
 
