@@ -64,10 +64,12 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
     gaps = np.empty(T)
     iters = 0
     lo, up = problem.lower, problem.upper
+    # every sample's least-norm peak force at once, for its own scale (StepAllocator.sample_scale)
+    peaks = np.abs(least_norm_solution(problem.J, problem.b)).max(axis=1)
     for t in range(T):
         try:
             r = alloc.step(problem.J[t], problem.b[t], None if lo is None else lo[t],
-                           None if up is None else up[t])
+                           None if up is None else up[t], least_norm_peak=peaks[t])
         except InfeasibleError as err:
             raise _explain_infeasible(problem, t, err) from err
         F[t] = r.forces

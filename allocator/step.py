@@ -142,26 +142,33 @@ class StepAllocator:
         """Forces chosen at the previous sample [N], or ``None``."""
         return None if self._prev is None else self._prev.copy()
 
-    def sample_scale(self, J_t: np.ndarray, b_t: np.ndarray) -> float:
+    def sample_scale(self, J_t: np.ndarray, b_t: np.ndarray,
+                     least_norm_peak: float | None = None) -> float:
         """The force unit [N] of one sample's LP: the larger of its least-norm peak force and
         the previous sample's peak force (``force_scale`` when both vanish).
 
         Each sample is scaled on its own, so that the solver's absolute tolerances mean the
         same relative accuracy on a sample whose wrench is far above or below the others'.
+        ``least_norm_peak`` [N]: ``max |J_t^+ b_t|`` when the caller has it (a batch computes
+        it for every sample at once).
         """
-        try:
-            ln = J_t.T @ np.linalg.solve(J_t @ J_t.T, b_t)
-        except np.linalg.LinAlgError:  # rank-deficient J_t: the least-squares minimum norm
-            ln = np.linalg.lstsq(J_t, b_t, rcond=None)[0]
-        s = float(np.abs(ln).max()) if ln.size else 0.0
+        if least_norm_peak is None:
+            try:
+                ln = J_t.T @ np.linalg.solve(J_t @ J_t.T, b_t)
+            except np.linalg.LinAlgError:  # rank-deficient J_t: the least-squares minimum norm
+                ln = np.linalg.lstsq(J_t, b_t, rcond=None)[0]
+            least_norm_peak = float(np.abs(ln).max()) if ln.size else 0.0
+        s = float(least_norm_peak)
         if self._prev is not None:
             s = max(s, float(np.abs(self._prev).max()))
         return s if np.isfinite(s) and s > 0 else self.scale
 
-    def step(self, J_t, b_t, lower=None, upper=None) -> StepResult:
+    def step(self, J_t, b_t, lower=None, upper=None,
+             least_norm_peak: float | None = None) -> StepResult:
         """Allocate one sample. ``J_t``: (6, n); ``b_t``: (6,) [N, N·m].
 
-        ``lower``/``upper`` override the bounds for this sample only ((n,) [N]).
+        ``lower``/``upper`` override the bounds for this sample only ((n,) [N]);
+        ``least_norm_peak`` see :meth:`sample_scale`.
         """
         J_t = _real("J_t", J_t)
         b_t = _real("b_t", b_t)
@@ -170,7 +177,7 @@ class StepAllocator:
                                       f"{J_t.shape} and {b_t.shape}")
         if not (np.isfinite(J_t).all() and np.isfinite(b_t).all()):
             raise InvalidProblemError("J_t", f"NaN or inf in sample {self.samples + 1}")
-        sc = self.sample_scale(J_t, b_t)
+        sc = self.sample_scale(J_t, b_t, least_norm_peak)
         lo = self._lower if lower is None else np.asarray(lower, float)
         hi = self._upper if upper is None else np.asarray(upper, float)
         prev = None if self._prev is None else self._prev / sc
