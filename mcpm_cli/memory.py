@@ -67,13 +67,11 @@ def allocation_settings(args, kw: dict) -> None:
 
 
 def check_allocation(args, problem, method: str, kw: dict) -> None:
-    """Refuse an allocation whose estimated memory exceeds the limit (a :class:`UsageError`
-    with the estimate), and state a large estimate that fits."""
-    from allocator import MemoryLimitError, Settings
+    """Refuse an allocation whose estimated memory exceeds the limit (bad input, exit 2, with
+    the estimate), and state a large estimate that fits."""
+    from allocator import InvalidProblemError, MemoryLimitError, Settings
     from allocator.api import ALIASES
     from allocator.resources import check_allocation_memory
-
-    from .common import UsageError
 
     method = ALIASES.get(method, method)
     settings = kw.get("settings") or Settings(memory_limit=memory_limit(args))
@@ -84,6 +82,7 @@ def check_allocation(args, problem, method: str, kw: dict) -> None:
                                            kw.get("solver"), settings, gap=kw.get("gap"),
                                            optimizer=kw.get("optimizer", "exact"))
     except MemoryLimitError as err:
-        raise UsageError(f"memory: {what} needs an estimated {err.estimate / 1e9:.3g} GB, "
-                         f"more than {_limit_text(args)}") from None
+        raise InvalidProblemError("memory", f"{what} needs an estimated "
+                                  f"{err.estimate / 1e9:.3g} GB, more than "
+                                  f"{_limit_text(args)}") from None
     note_estimate(estimate, what)

@@ -97,8 +97,8 @@ def test_an_ignored_termination_signal_stays_ignored(tmp_path, capfd):
 def test_a_signal_ends_a_long_solve_without_a_partial_file(signum, tmp_path):
     """2 x 2 on 20,000 samples, whole trajectory (about a minute, both stages in threads):
     the signal, sent once the solve has used 4 s of CPU, ends it with one error line (after
-    the memory note and the progress lines of the solve so far) and its exit code, and no force file or temporary
-    file is left."""
+    the memory note and the progress lines of the solve so far) and its exit code, and no
+    force file or temporary file is left."""
     from mcpm_cli.main import main
 
     traj = tmp_path / "t.csv"

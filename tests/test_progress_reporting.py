@@ -193,7 +193,7 @@ def test_the_bar_shows_the_measured_eta_and_the_share_of_the_work():
 @pytest.fixture
 def no_interval(monkeypatch):
     """Lines at every update (the interval is read when a display is made)."""
-    monkeypatch.setattr(P, "LINE_INTERVAL", 0.0)
+    monkeypatch.setattr(P.display, "LINE_INTERVAL", 0.0)
 
 
 @pytest.fixture
