@@ -86,24 +86,6 @@ class SampleLP:
         self.zlo[:n] = zlo
         self.zhi[:n] = zhi
 
-    def dual_bound(self, lam_bounds: np.ndarray, lam_rows: np.ndarray) -> tuple[float, float]:
-        r"""Lower bound from multipliers (positive: upper side active, negative: lower side).
-
-        For any feasible ``z``, :math:`c^\top z = r^\top z - \lambda^\top(\text{rows}) \ge
-        r^\top z + d` with :math:`r = c + A^\top\lambda_A + \lambda_z` and
-        :math:`d = -\sum_i \lambda_i\,(\text{hi}_i \text{ if } \lambda_i > 0 \text{ else lo}_i)`.
-        Returns ``(d, |r|_inf)``; ``d`` is a valid bound when ``r`` vanishes.
-        """
-        d, r = self._bound_terms(lam_bounds, lam_rows)
-        return d, float(np.abs(r).max())
-
-    def _bound_terms(self, lam_bounds, lam_rows) -> tuple[float, np.ndarray]:
-        """``(d, r)`` of :meth:`dual_bound`."""
-        r = self.c + self.A.T @ lam_rows + lam_bounds
-        pick_rows = np.where(lam_rows > 0, self.hi, self.lo)
-        pick_z = np.where(lam_bounds > 0, self.zhi, self.zlo)
-        return float(-(lam_rows @ pick_rows) - (lam_bounds @ pick_z)), r
-
     def certified_bound(self, lam_bounds: np.ndarray, lam_rows: np.ndarray,
                         V: float) -> float:
         r"""A valid lower bound on the sample's optimal ``V`` from any multipliers, given a
@@ -112,7 +94,11 @@ class SampleLP:
         The bound is returned for :math:`V = h + w u` itself, also when the LP's objective is
         normalised.
 
-        :meth:`dual_bound` gives :math:`c^\top z \ge r^\top z + d` for every feasible ``z``.
+        Multipliers are positive where the upper side is active, negative where the lower
+        is. For any feasible ``z``, :math:`c^\top z = r^\top z - \lambda^\top(\text{rows})
+        \ge r^\top z + d` with :math:`r = c + A^\top\lambda_A + \lambda_z` and
+        :math:`d = -\sum_i \lambda_i\,(\text{hi}_i \text{ if } \lambda_i > 0 \text{ else
+        lo}_i)`.
         An optimal ``z*`` has :math:`|\tau^*_k| \le h^* \le V` and :math:`u^* \le V / w`
         (``u* = 0`` at a first sample; with ``w = 0``, ``u*`` may be taken as
         :math:`\max_k |\tau^*_k - \tau_{t-1,k}| \le V + \max_k |\tau_{t-1,k}|`), so
@@ -120,7 +106,10 @@ class SampleLP:
         included), and the bound holds whatever the multipliers' stationarity residual ``r``.
         """
         n = self.n
-        d, r = self._bound_terms(lam_bounds, lam_rows)
+        r = self.c + self.A.T @ lam_rows + lam_bounds
+        pick_rows = np.where(lam_rows > 0, self.hi, self.lo)
+        pick_z = np.where(lam_bounds > 0, self.zhi, self.zlo)
+        d = float(-(lam_rows @ pick_rows) - (lam_bounds @ pick_z))
         w = self.c[n + 1] / self.c[n]
         if self.zhi[n + 1] <= 0.0:  # first sample: u is fixed at 0
             u_max = 0.0

@@ -67,8 +67,6 @@ class TrajectoryForm:
         Mutation bound of the constrained form.
     cap : float or None [N]
         Stage-2 cap on every ``V_t`` (``None`` in stage 1 and the weighted stage 2).
-    cap_scaled : float or None
-        ``cap`` in the LP's scaled force units.
     h_col, u_col : int, int or None
         Columns of ``y_t`` that hold the epigraph variables ``h_t`` and ``u_t``.
     roles : (r,) int
@@ -81,7 +79,6 @@ class TrajectoryForm:
     w: float
     K: float | None
     cap: float | None
-    cap_scaled: float | None
     h_col: int
     u_col: int | None
     roles: np.ndarray = field(compare=False, repr=False)

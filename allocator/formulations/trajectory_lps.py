@@ -291,8 +291,7 @@ def build_penalty_trajectory(
             c[:, u_col] = w / T
     c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
     Gq, Fq, g, e, legs, roles = rows.stack(C1)
-    info = TrajectoryForm("penalty", stage, form, float(w), None, cap,
-                          None if cap is None else cap / fs, h_col, u_col, roles)
+    info = TrajectoryForm("penalty", stage, form, float(w), None, cap, h_col, u_col, roles)
     return StagedLP(Gq, Fq, g, e, c, c_glob, obj_scale, fs, m, info, legs)
 
 
@@ -351,8 +350,7 @@ def build_constrained_trajectory(
         c[:, h_col] = 1.0 / T
     c_glob, obj_scale = _coupling_rows(rows, G, form, cap, cap_penalty, fs)
     Gq, Fq, g, e, legs, roles = rows.stack(C1)
-    info = TrajectoryForm("constrained", stage, form, 0.0, float(K), cap,
-                          None if cap is None else cap / fs, h_col, None, roles)
+    info = TrajectoryForm("constrained", stage, form, 0.0, float(K), cap, h_col, None, roles)
     return StagedLP(Gq, Fq, g, e, c, c_glob, obj_scale, fs, m, info, legs)
 
 

@@ -10,6 +10,7 @@ stale.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import os
@@ -37,17 +38,24 @@ _SOURCES = ("elementwise.py", "leg_kernels.py", "block_cholesky.py")
 """The modules whose compiled functions the marker vouches for."""
 
 
-def _marker() -> Path | None:
-    """Path of the marker file (``None`` without numba)."""
-    if numba is None:
-        return None
+@functools.cache
+def _digest() -> str:
+    """Hash of the kernels' source and of the numba and Python versions (read once)."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for name in _SOURCES:
         digest.update((here / name).read_bytes())
     digest.update(f"{numba.__version__} {sys.version} {platform.machine()}".encode())
+    return digest.hexdigest()[:16]
+
+
+def _marker() -> Path | None:
+    """Path of the marker file (``None`` without numba)."""
+    if numba is None:
+        return None
+    here = Path(__file__).resolve().parent
     cache_dir = os.environ.get("NUMBA_CACHE_DIR") or str(here / "__pycache__")
-    return Path(cache_dir) / f"mcpm-kernels-{digest.hexdigest()[:16]}.compiled"
+    return Path(cache_dir) / f"mcpm-kernels-{_digest()}.compiled"
 
 
 def kernels_cached() -> bool:

@@ -78,9 +78,10 @@ def solve_staged(
         sol = solve_once(slp, o, certificate=certificate, callback=callback, stop=stop)
         its += sol.iterations
         if form is None or not form.exact_penalty or sol.status != Status.OPTIMAL or \
-                form.cap_scaled is None:
+                form.cap is None:
             break
-        if sol.s <= o.penalty_slack_tol * max(abs(form.cap_scaled), 1.0):
+        cap = form.cap / slp.force_scale  # in the LP's scaled units, like its slack s
+        if sol.s <= o.penalty_slack_tol * max(abs(cap), 1.0):
             break
         log.info("banded IPM: exact-penalty slack %.3g > 0; raising the penalty", sol.s)
         slp = dataclasses.replace(slp, c_glob=o.penalty_raise_factor * slp.c_glob)
