@@ -106,31 +106,36 @@ def _text_pieces(path: Path, error: Callable[[str], Exception], limit: int,
             text, carry = text[:-1], "\r"
         return text.replace("\r\n", "\n").replace("\r", "\n")
 
+    def opening(data: bytes) -> bytes:
+        """The first bytes: UTF-16 refused, a UTF-8 byte-order mark removed."""
+        nonlocal offset
+        if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+            raise error("UTF-16 text, expected UTF-8 (save the file as UTF-8)")
+        if data.startswith(codecs.BOM_UTF8):
+            data, offset = data[3:], 3
+        return data
+
+    def piece(data: bytes) -> str:
+        nonlocal offset
+        if b"\x00" in data:
+            raise error("a binary file, not text (it holds NUL bytes)")
+        text = decode(data, False)
+        offset += len(data)
+        return lines(text) if text else ""
+
     for chunk in _chunks(path, error, limit, what):
         if not started:
             head += chunk
             if len(head) < 3:
                 continue
-            chunk, started = head, True
-            if chunk[:2] in (b"\xff\xfe", b"\xfe\xff"):
-                raise error("UTF-16 text, expected UTF-8 (save the file as UTF-8)")
-            if chunk.startswith(codecs.BOM_UTF8):
-                chunk, offset = chunk[3:], 3
-        if b"\x00" in chunk:
-            raise error("a binary file, not text (it holds NUL bytes)")
-        text = decode(chunk, False)
-        offset += len(chunk)
+            chunk, started = opening(head), True
+        text = piece(chunk)
         if text:
-            yield lines(text)
+            yield text
     if not started and head:  # a file of fewer than 3 bytes
-        if head[:2] in (b"\xff\xfe", b"\xfe\xff"):
-            raise error("UTF-16 text, expected UTF-8 (save the file as UTF-8)")
-        if b"\x00" in head:
-            raise error("a binary file, not text (it holds NUL bytes)")
-        text = decode(head, False)
-        offset += len(head)
+        text = piece(opening(head))
         if text:
-            yield lines(text)
+            yield text
     tail = carry + decode(b"", True)
     if tail:
         yield tail.replace("\r\n", "\n").replace("\r", "\n")
