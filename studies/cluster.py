@@ -308,7 +308,11 @@ def open_client(scheduler: str | None, client, n_workers: int, verbose: bool,
                 cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1,
                                        processes=True, dashboard_address=":0",
                                        scheduler_port=0,
-                                       silence_logs=logging.WARNING if verbose else logging.ERROR)
+                                       # a worker's own errors (a heartbeat to a scheduler
+                                       # that is shutting down) are not the study's: a case
+                                       # that fails comes back to the client as its result
+                                       silence_logs=logging.WARNING if verbose
+                                       else logging.CRITICAL)
                 c = Client(cluster)
             yield c, n_workers, "local"
     except BaseException:
