@@ -1,0 +1,178 @@
+"""One sample end to end: its own force scale, the solve, the certificate; and the batched loop
+over a trajectory that calls it sample after sample in one compiled function."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._compiled import njit
+from .certify import certify
+from .simplex import OPTIMAL, solve, views
+
+__all__ = ["allocate_sample", "allocate_batch", "NOT_CERTIFIED", "NOT_FINITE", "STATS"]
+
+NOT_CERTIFIED = 6
+NOT_FINITE = 7
+STATS = ("H", "U", "V", "bound", "gap", "residual", "pivots", "status")
+"""Columns of a sample's statistics row ([N] where a force)."""
+
+_TOL_P = 1e-11  # primal feasibility (scaled forces)
+_TOL_D = 1e-12  # dual feasibility (normalised costs)
+_WARM_ITER = 24  # pivots from the previous working set before starting from the crash
+
+
+@njit
+def _least_norm_peak(J, b, work):
+    """``max |J^T (J J^T)^-1 b|`` by a 6 x 6 Cholesky factor; -1 if ``J J^T`` is singular."""
+    n = J.shape[1]
+    G = work[:36].reshape((6, 6))
+    z = work[36:42]
+    for r in range(6):
+        for c in range(r + 1):
+            acc = 0.0
+            for j in range(n):
+                acc += J[r, j] * J[c, j]
+            G[r, c] = acc
+    big = 0.0
+    for r in range(6):
+        big = max(big, G[r, r])
+    for c in range(6):
+        d = G[c, c]
+        for k in range(c):
+            d -= G[c, k] * G[c, k]
+        if not d > 1e-24 * big:
+            return -1.0
+        d = np.sqrt(d)
+        G[c, c] = d
+        for r in range(c + 1, 6):
+            acc = G[r, c]
+            for k in range(c):
+                acc -= G[r, k] * G[c, k]
+            G[r, c] = acc / d
+    for r in range(6):
+        acc = b[r]
+        for k in range(r):
+            acc -= G[r, k] * z[k]
+        z[r] = acc / G[r, r]
+    for r in range(5, -1, -1):
+        acc = z[r]
+        for k in range(r + 1, 6):
+            acc -= G[k, r] * z[k]
+        z[r] = acc / G[r, r]
+    peak = 0.0
+    for j in range(n):
+        acc = 0.0
+        for i in range(6):
+            acc += J[i, j] * z[i]
+        peak = max(peak, abs(acc))
+    return peak
+
+
+@njit
+def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, cold, fbuf,
+                    ibuf, sbuf, out_x, out_y, stats):
+    """Allocate one sample in [N]; return its status (``OPTIMAL`` when certified).
+
+    ``lo``, ``hi``, ``K``: (n,) force bounds and mutation bound [N] (``inf`` where none);
+    ``prev``: previous forces [N] (read when ``has_prev``). The sample's LP is scaled by the
+    larger of its least-norm peak force and the previous peak force (``scale0`` when both
+    vanish). ``out_x`` (n,) [N], ``out_y`` (6,) dynamics multipliers (scaled units), ``stats``
+    (8,) as :data:`STATS`.
+    """
+    n = J.shape[1]
+    bs = sbuf[:6]
+    los = sbuf[6 : 6 + n]
+    his = sbuf[6 + n : 6 + 2 * n]
+    ps = sbuf[6 + 2 * n : 6 + 3 * n]
+    cert = sbuf[6 + 3 * n : 12 + 3 * n]
+    work = sbuf[12 + 3 * n : 60 + 3 * n]
+    for k in range(8):
+        stats[k] = np.nan
+    finite = True
+    for i in range(6):
+        finite &= np.isfinite(b[i])
+        for j in range(n):
+            finite &= np.isfinite(J[i, j])
+    if not finite:
+        stats[7] = NOT_FINITE
+        return NOT_FINITE
+    sc = _least_norm_peak(J, b, work)
+    if has_prev:
+        for j in range(n):
+            sc = max(sc, abs(prev[j]))
+    if not (sc > 0.0 and np.isfinite(sc)):
+        sc = scale0
+    bmax = 0.0
+    for i in range(6):
+        bs[i] = b[i] / sc
+        bmax = max(bmax, abs(bs[i]))
+    for j in range(n):
+        lj = lo[j] / sc
+        hj = hi[j] / sc
+        if has_prev:
+            ps[j] = prev[j] / sc
+            kj = K[j] / sc
+            lj = max(lj, ps[j] - kj)
+            hj = min(hj, ps[j] + kj)
+        else:
+            ps[j] = 0.0
+        los[j] = lj
+        his[j] = hj
+    rows = has_prev and w > 0.0  # the mutation rows (with w = 0 they never bind)
+    last = ibuf[ibuf.shape[0] - 1]  # whether the working set held has mutation rows
+    cold = cold or last != (1 if rows else 0)
+    ibuf[ibuf.shape[0] - 1] = 1 if rows else 0
+    status, it = solve(J, bs, los, his, ps, rows, 1.0 / (1.0 + w), w / (1.0 + w), cold,
+                       max_iter, _WARM_ITER, _TOL_P, _TOL_D, fbuf, ibuf)
+    stats[6] = it
+    if status != OPTIMAL:
+        stats[7] = status
+        return status
+    x, _, _, mu, _, y, _, _, _, _, _, _, mug, _, _, eg, _ = views(fbuf, n)
+    ibv = ibuf
+    wcnt = ibv[:n]
+    wl = ibv[n : 4 * n].reshape((n, 3))
+    gw = ibv[4 * n : 4 * n + 2]
+    fixed = ibv[4 * n + 2 : 5 * n + 2]
+    certify(J, bs, los, his, ps, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, cert)
+    V = cert[2]
+    gap = (V - cert[3]) / max(V, 1.0 / sc)
+    stats[0] = cert[0] * sc
+    stats[1] = cert[1] * sc
+    stats[2] = V * sc
+    stats[3] = cert[3] * sc
+    stats[4] = max(gap, 0.0)
+    stats[5] = cert[4] * sc
+    for j in range(n):
+        out_x[j] = x[j] * sc
+    for i in range(6):
+        out_y[i] = y[i]
+    if not (gap <= tol and cert[4] <= tol * max(1.0, bmax)):
+        stats[7] = NOT_CERTIFIED
+        return NOT_CERTIFIED
+    stats[7] = OPTIMAL
+    return OPTIMAL
+
+
+@njit
+def allocate_batch(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, cold, start,
+                   fbuf, ibuf, sbuf, F, Y, S):
+    """Samples ``start, start + 1, ...`` of a trajectory in one loop, each from the previous
+    one's forces and working set. ``J``: (T, 6, n); ``b``: (T, 6) [N, N·m]; ``lo``, ``hi``:
+    (T, n) [N]; ``K``: (n,) [N]; ``prev``: (n,) forces before ``start`` (read when
+    ``has_prev``). Writes ``F`` (T, n) [N], ``Y`` (T, 6), ``S`` (T, 8) row by row and returns
+    the first sample that is not certified (``T`` when all are)."""
+    T = J.shape[0]
+    for t in range(start, T):
+        p = prev if t == start else F[t - 1]
+        hp = has_prev if t == start else True
+        st = allocate_sample(J[t], b[t], lo[t], hi[t], K, p, hp, w, scale0, tol, max_iter,
+                             cold and t == start, fbuf, ibuf, sbuf, F[t], Y[t], S[t])
+        if st != OPTIMAL:
+            return t
+    return T
+
+
+def sample_workspace(n: int) -> int:
+    """Length of the scaled-data workspace ``sbuf`` for ``n`` legs."""
+    return 3 * n + 64

@@ -1,0 +1,573 @@
+r"""One sample's LP by a primal--dual active-set (simplex) method on the reduced KKT system.
+
+The iterate is a vertex: a working set ``W`` of ``n - 4`` active constraints (:mod:`.kkt`).
+Each iteration assembles and factors the reduced system (order 6 to 8), solves it for the
+point and for the multipliers, and makes one pass over the legs; its cost is O(n).
+
+* **Warm start.** ``W`` is the previous sample's (constraints the new sample lacks dropped).
+  If its point and multipliers are both feasible the sample is solved with no pivot.
+* **Dual phase** (the point violates a constraint): the most violated constraint enters
+  ``W``; the one whose multiplier reaches zero first leaves (dual ratio test). When no
+  multiplier decreases, the LP is infeasible. A working set whose multipliers are not
+  feasible is first made so by shifting the costs: ``c' = c - sum delta_i n_i`` raises the
+  multiplier of constraint ``i`` by ``delta_i`` (to ``|mu_i|``) and leaves the point.
+* **Primal phase** (costs restored, the point feasible): the constraint with the most
+  negative multiplier leaves ``W``; the first constraint the move reaches enters (primal ratio
+  test), until every multiplier is nonnegative.
+* **Degeneracy.** After ``_BLAND_AFTER`` consecutive steps of length zero, both phases choose
+  by least index (Bland's rule), under which the simplex method cannot cycle; a cap on the
+  pivots ends any other failure, and the caller solves that sample by DAQP.
+* **Cold start** (first sample, a fault, a working set that is not a vertex): a crash from
+  the least-norm forces (:func:`_cold`), then the phases above.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._compiled import njit
+from .kkt import TYPES, assemble, coef, dual, exists, primal
+
+__all__ = ["solve", "OPTIMAL", "INFEASIBLE", "ITERATION_LIMIT", "SINGULAR", "UNBOUNDED",
+           "TOO_FEW_LEGS"]
+
+OPTIMAL = 0
+INFEASIBLE = 1
+ITERATION_LIMIT = 2
+SINGULAR = 3
+UNBOUNDED = 4
+TOO_FEW_LEGS = 5
+
+_BLAND_AFTER = 8  # consecutive degenerate steps before least-index choice
+_PIVOT = 1e-11  # smallest rate that counts in a ratio test
+
+
+@njit
+def _in_w(wcnt, wl, j, t):
+    for k in range(wcnt[j]):
+        if wl[j, k] == t:
+            return k
+    return -1
+
+
+@njit
+def _remove(wcnt, wl, gw, j, k):
+    """Drop the ``k``-th constraint of leg ``j`` from ``W`` (``j < 0``: global ``-1 - j``)."""
+    if j < 0:
+        gw[-1 - j] = 0
+        return
+    for q in range(k, wcnt[j] - 1):
+        wl[j, q] = wl[j, q + 1]
+    wcnt[j] -= 1
+
+
+@njit
+def _add(wcnt, wl, gw, j, t):
+    """Add constraint type ``t`` of leg ``j`` to ``W`` (``j < 0``: global ``-1 - j``)."""
+    if j < 0:
+        gw[-1 - j] = 1
+        return True
+    if wcnt[j] >= 3:
+        return False
+    wl[j, wcnt[j]] = t
+    wcnt[j] += 1
+    return True
+
+
+@njit
+def _least_norm(J, b, fixed, work, out):
+    """``out = J^T (J J^T)^-1 b`` over the legs that are not fixed (6 x 6 Cholesky factor);
+    false if ``J J^T`` is singular."""
+    n = J.shape[1]
+    G = work[:36].reshape((6, 6))
+    z = work[36:42]
+    big = 0.0
+    for r in range(6):
+        for c in range(r + 1):
+            acc = 0.0
+            for j in range(n):
+                if not fixed[j]:
+                    acc += J[r, j] * J[c, j]
+            G[r, c] = acc
+        big = max(big, G[r, r])
+    for c in range(6):
+        d = G[c, c]
+        for k in range(c):
+            d -= G[c, k] * G[c, k]
+        if not d > 1e-24 * big:
+            return False
+        d = np.sqrt(d)
+        G[c, c] = d
+        for r in range(c + 1, 6):
+            acc = G[r, c]
+            for k in range(c):
+                acc -= G[r, k] * G[c, k]
+            G[r, c] = acc / d
+    for r in range(6):
+        acc = b[r]
+        for k in range(r):
+            acc -= G[r, k] * z[k]
+        z[r] = acc / G[r, r]
+    for r in range(5, -1, -1):
+        acc = z[r]
+        for k in range(r + 1, 6):
+            acc -= G[k, r] * z[k]
+        z[r] = acc / G[r, r]
+    for j in range(n):
+        acc = 0.0
+        if not fixed[j]:
+            for i in range(6):
+                acc += J[i, j] * z[i]
+        out[j] = acc
+    return True
+
+
+@njit
+def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
+    """A crash vertex from the least-norm forces ``tau0`` (after previous forces ``p``: the
+    least-norm change, ``tau0 = p + J^+ (b - J p)``): every leg tied in the direction of its
+    least-norm force (at a first sample ``tau = +-h`` with ``u = u_0`` held) or change
+    (otherwise ``tau = p +- u`` with ``h = h_0`` held), and five free legs, chosen greedily
+    among the smallest least-norm forces (changes) for columns independent of the tied legs'
+    sum. ``tau0`` enters with the fixed legs' forces. False when no such columns exist (``J``
+    of rank below 6)."""
+    n = J.shape[1]
+    r = work[42:48]
+    for i in range(6):
+        r[i] = b[i]
+        for j in range(n):
+            if fixed[j] or has_prev:
+                r[i] -= J[i, j] * (tau0[j] if fixed[j] else p[j])
+    if not _least_norm(J, r, fixed, work, tau0):
+        return False
+    for j in range(n):
+        if has_prev and not fixed[j]:
+            tau0[j] += p[j]
+    R = work[48 : 48 + 6 * n].reshape((6, n))
+    g = work[48 + 6 * n : 54 + 6 * n]
+    for i in range(6):
+        g[i] = 0.0
+    scale = 0.0
+    for j in range(n):
+        wcnt[j] = 0
+        if fixed[j]:
+            continue
+        wcnt[j] = 1
+        d = tau0[j] - (p[j] if has_prev else 0.0)
+        up = d >= 0.0
+        wl[j, 0] = (2 if up else 3) if has_prev else (0 if up else 1)
+        sg = 1.0 if up else -1.0
+        for i in range(6):
+            g[i] += sg * J[i, j]
+        scale = max(scale, abs(tau0[j]))
+    gw[0] = 1 if has_prev else 0
+    gw[1] = 0 if has_prev else 1
+    # Gram-Schmidt against the tied legs' column first, then five legs
+    gn = 0.0
+    for i in range(6):
+        gn += g[i] * g[i]
+    gn = np.sqrt(gn)
+    big = 0.0
+    for j in range(n):
+        for i in range(6):
+            R[i, j] = J[i, j]
+            big = max(big, abs(J[i, j]))
+    if gn > 1e-10 * big:
+        for i in range(6):
+            g[i] /= gn
+        for j in range(n):
+            d = 0.0
+            for i in range(6):
+                d += g[i] * R[i, j]
+            for i in range(6):
+                R[i, j] -= d * g[i]
+    for _ in range(5):
+        best = -1
+        bs = np.inf
+        for j in range(n):
+            if fixed[j] or wcnt[j] == 0:
+                continue
+            s = 0.0
+            for i in range(6):
+                s += R[i, j] * R[i, j]
+            # independent enough (relative to the leg's own column), then the smallest force
+            a = 0.0
+            for i in range(6):
+                a += J[i, j] * J[i, j]
+            if s <= 1e-6 * a or s <= (1e-10 * big) ** 2:
+                continue
+            score = abs(tau0[j] - (p[j] if has_prev else 0.0)) / np.sqrt(s / a)
+            if score < bs:
+                bs = score
+                best = j
+        if best < 0:
+            return False
+        wcnt[best] = 0
+        nrm = 0.0
+        for i in range(6):
+            nrm += R[i, best] * R[i, best]
+        nrm = np.sqrt(nrm)
+        for i in range(6):
+            g[i] = R[i, best] / nrm
+        for j in range(n):
+            if fixed[j] or wcnt[j] == 0:
+                continue
+            d = 0.0
+            for i in range(6):
+                d += g[i] * R[i, j]
+            for i in range(6):
+                R[i, j] -= d * g[i]
+    return True
+
+
+@njit
+def _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland, tol):
+    """The constraint outside ``W`` to enter in the dual phase: ``(j, t, violation)``;
+    ``j = -1 - g`` for global ``g``; violation ``<= tol`` when the point is feasible."""
+    n = x.shape[0]
+    bj = 0
+    bt = -1
+    bv = tol
+    for j in range(n):
+        if fixed[j]:
+            continue
+        for t in range(TYPES):
+            if not exists(t, has_prev, lo[j], hi[j]) or _in_w(wcnt, wl, j, t) >= 0:
+                continue
+            s, ch, cu, e = coef(t, p[j], lo[j], hi[j])
+            viol = s * x[j] + ch * h + cu * u - e
+            if viol > bv:
+                bv = viol
+                bj = j
+                bt = t
+                if bland:
+                    return bj, bt, bv
+    for g in range(2):
+        if gw[g] == 0:
+            viol = -(h if g == 0 else u) - eg[g]
+            if viol > bv:
+                bv = viol
+                bj = -1 - g
+                bt = 0
+                if bland:
+                    return bj, bt, bv
+    return bj, bt, bv
+
+
+@njit
+def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p, tol_d, fbuf,
+          ibuf):
+    r"""Solve one sample (scaled data, module docstring). Returns ``(status, pivots)``.
+
+    ``lo``, ``hi``: (n,) bounds with the mutation bound merged in (``-inf``/``inf`` where none;
+    ``lo == hi`` fixes a leg, e.g. a passive one); ``p``: previous forces (ignored unless
+    ``has_prev``); ``fbuf``, ``ibuf``: the workspace of :func:`workspace_sizes`, which keeps
+    ``W`` from one call to the next. A warm start that needs more than ``warm_iter`` pivots
+    starts again from the crash (at most ``max_iter`` pivots). On return ``x = fbuf[:n]`` holds the forces,
+    ``fbuf[n]``/``fbuf[n + 1]`` ``h``/``u``, and the multipliers sit where
+    :func:`views` finds them.
+    """
+    n = J.shape[1]
+    x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work = views(fbuf, n)
+    wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
+    nact = 0
+    for j in range(n):
+        if lo[j] > hi[j]:
+            return INFEASIBLE, 0
+        fixed[j] = 1 if lo[j] == hi[j] else 0
+        if fixed[j]:
+            x[j] = lo[j]
+            wcnt[j] = 0
+        else:
+            nact += 1
+    if nact < 6:
+        return TOO_FEW_LEGS, 0
+    eg[0] = 0.0
+    eg[1] = 0.0
+    for j in range(n):
+        if fixed[j]:
+            eg[0] = min(eg[0], -abs(x[j]))
+            if has_prev:
+                eg[1] = min(eg[1], -abs(x[j] - p[j]))
+    if not cold:
+        for j in range(n):
+            k = 0
+            while k < wcnt[j]:
+                if exists(wl[j, k], has_prev, lo[j], hi[j]):
+                    k += 1
+                else:
+                    _remove(wcnt, wl, gw, j, k)
+    st, it = _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter if cold else warm_iter,
+                  tol_p, tol_d, fbuf, ibuf)
+    if not cold and st != OPTIMAL and st != INFEASIBLE:
+        # the previous working set is far from this sample's: start again from the crash
+        st, it2 = _run(J, b, lo, hi, p, has_prev, c_h, c_u, True, max_iter, tol_p, tol_d, fbuf,
+                       ibuf)
+        it += it2
+    return st, it
+
+
+@njit
+def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf, ibuf):
+    """The phases of :func:`solve` from the working set in ``ibuf`` (``cold``: from the
+    crash)."""
+    n = J.shape[1]
+    x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work = views(fbuf, n)
+    wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
+    nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+    if cold or not ok:
+        for j in range(n):
+            dx[j] = x[j]
+        if not _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, dx):
+            return SINGULAR, 0
+        nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        if not ok:
+            return SINGULAR, 0
+    for j in range(n):
+        ct[j] = 0.0
+    sh = c_h
+    su = c_u
+    h, u = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3, 0, eg)
+    dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
+         y, mu, mug)
+    qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
+    if qt >= 0 and _min_mu(mu, mug, wcnt, gw, fixed)[2] < -tol_d:
+        # both infeasible: shift the costs so that this W is dual feasible (mu_i -> |mu_i|)
+        for j in range(n):
+            if fixed[j]:
+                continue
+            for k in range(wcnt[j]):
+                if mu[j, k] < 0.0:
+                    s, ch, cu, _ = coef(wl[j, k], p[j], lo[j], hi[j])
+                    d = -2.0 * mu[j, k]
+                    ct[j] -= d * s
+                    sh -= d * ch
+                    su -= d * cu
+        for g in range(2):
+            if gw[g] and mug[g] < 0.0:
+                d = -2.0 * mug[g]
+                if g == 0:
+                    sh += d
+                else:
+                    su += d
+        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
+             y, mu, mug)
+    it = 0
+    deg = 0
+    # ---------------------------------------------------------------- dual phase
+    while qt >= 0:
+        if it >= max_iter:
+            return ITERATION_LIMIT, it
+        it += 1
+        bland = deg >= _BLAND_AFTER
+        if bland:
+            qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg,
+                                    True, tol_p)
+        if qj >= 0:
+            s, ch, cu, _ = coef(qt, p[qj], lo[qj], hi[qj])
+            ctq[0] = s
+        else:
+            ch = -1.0 if qj == -1 else 0.0
+            cu = -1.0 if qj == -2 else 0.0
+            ctq[0] = 0.0
+        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ctq, ch, cu,
+             qj if qj >= 0 else n, dy, dmu, dmug)
+        lj, lk, step = _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland)
+        if lk < 0:
+            return INFEASIBLE, it
+        deg = deg + 1 if step <= 1e-14 else 0
+        _remove(wcnt, wl, gw, lj, lk)
+        if not _add(wcnt, wl, gw, qj, qt):
+            return SINGULAR, it
+        nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        if not ok:
+            return SINGULAR, it
+        h, u = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
+                      0, eg)
+        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
+             y, mu, mug)
+        qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
+    # ---------------------------------------------------------------- primal phase
+    if sh != c_h or su != c_u:
+        for j in range(n):
+            ct[j] = 0.0
+        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
+             y, mu, mug)
+    deg = 0
+    while True:
+        bland = deg >= _BLAND_AFTER
+        oj, ok_, mmin = _min_mu(mu, mug, wcnt, gw, fixed, bland, tol_d)
+        if mmin >= -tol_d:
+            break
+        if it >= max_iter:
+            return ITERATION_LIMIT, it
+        it += 1
+        # open constraint (oj, ok_): every other constraint of W stays active
+        dh, du = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, dx,
+                        oj, ok_, eg)
+        ej, et, step = _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl,
+                                     gw, eg, bland)
+        if et < 0:
+            return UNBOUNDED, it
+        deg = deg + 1 if step <= 1e-14 else 0
+        _remove(wcnt, wl, gw, oj, ok_)
+        if not _add(wcnt, wl, gw, ej, et):
+            return SINGULAR, it
+        nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        if not ok:
+            return SINGULAR, it
+        h, u = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
+                      0, eg)
+        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
+             y, mu, mug)
+    fbuf[n] = h
+    fbuf[n + 1] = u
+    return OPTIMAL, it
+
+
+@njit
+def _min_mu(mu, mug, wcnt, gw, fixed, bland=False, tol=0.0):
+    """The constraint of ``W`` with the most negative multiplier: ``(j, k, mu)`` (``j < 0``:
+    global); under Bland's rule the first below ``-tol``."""
+    n = wcnt.shape[0]
+    bj = 0
+    bk = -1
+    bm = np.inf
+    for j in range(n):
+        if fixed[j]:
+            continue
+        for k in range(wcnt[j]):
+            if mu[j, k] < bm:
+                bm = mu[j, k]
+                bj = j
+                bk = k
+                if bland and bm < -tol:
+                    return bj, bk, bm
+    for g in range(2):
+        if gw[g] and mug[g] < bm:
+            bm = mug[g]
+            bj = -1 - g
+            bk = 0
+            if bland and bm < -tol:
+                return bj, bk, bm
+    return bj, bk, bm
+
+
+@njit
+def _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland):
+    """The constraint of ``W`` to leave: first multiplier to reach zero as the entering
+    one grows. ``(j, k, step)``; ``k < 0`` when none decreases (the LP is infeasible)."""
+    n = wcnt.shape[0]
+    bj = 0
+    bk = -1
+    bs = np.inf
+    br = 0.0
+    for j in range(n):
+        if fixed[j]:
+            continue
+        for k in range(wcnt[j]):
+            r = dmu[j, k]
+            if r < -_PIVOT:
+                s = max(mu[j, k], 0.0) / -r
+                if s < bs - 1e-15 or (not bland and s <= bs + 1e-15 and -r > br):
+                    bs = s
+                    br = -r
+                    bj = j
+                    bk = k
+    for g in range(2):
+        if gw[g]:
+            r = dmug[g]
+            if r < -_PIVOT:
+                s = max(mug[g], 0.0) / -r
+                if s < bs - 1e-15 or (not bland and s <= bs + 1e-15 and -r > br):
+                    bs = s
+                    br = -r
+                    bj = -1 - g
+                    bk = 0
+    return bj, bk, bs
+
+
+@njit
+def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland):
+    """The constraint outside ``W`` that the move ``x + s dx`` reaches first:
+    ``(j, t, s)``; ``t < 0`` when none does."""
+    n = x.shape[0]
+    bj = 0
+    bt = -1
+    bs = np.inf
+    br = 0.0
+    for j in range(n):
+        if fixed[j]:
+            continue
+        for t in range(TYPES):
+            if not exists(t, has_prev, lo[j], hi[j]) or _in_w(wcnt, wl, j, t) >= 0:
+                continue
+            s, ch, cu, e = coef(t, p[j], lo[j], hi[j])
+            r = s * dx[j] + ch * dh + cu * du
+            if r > _PIVOT:
+                slack = e - (s * x[j] + ch * h + cu * u)
+                st = max(slack, 0.0) / r
+                if st < bs - 1e-15 or (not bland and st <= bs + 1e-15 and r > br):
+                    bs = st
+                    br = r
+                    bj = j
+                    bt = t
+    for g in range(2):
+        if gw[g] != 0:
+            continue
+        r = -(dh if g == 0 else du)
+        if r > _PIVOT:
+            slack = eg[g] + (h if g == 0 else u)
+            st = max(slack, 0.0) / r
+            if st < bs - 1e-15 or (not bland and st <= bs + 1e-15 and r > br):
+                bs = st
+                br = r
+                bj = -1 - g
+                bt = 0
+    return bj, bt, bs
+
+
+def workspace_sizes(n: int) -> tuple[int, int]:
+    """Lengths of the float and integer workspaces of :func:`solve` for ``n`` legs."""
+    return 9 * n + 6 * n + 320, 6 * n + 32
+
+
+@njit
+def views(fbuf, n):
+    """Named views of the float workspace."""
+    o = n + 2
+    x = fbuf[:n]
+    dx = fbuf[o : o + n]
+    o += n
+    ct = fbuf[o : o + n]
+    o += n
+    mu = fbuf[o : o + 3 * n].reshape((n, 3))
+    o += 3 * n
+    dmu = fbuf[o : o + 3 * n].reshape((n, 3))
+    o += 3 * n
+    y = fbuf[o : o + 6]
+    dy = fbuf[o + 6 : o + 12]
+    v = fbuf[o + 12 : o + 20]
+    M = fbuf[o + 20 : o + 84].reshape((8, 8))
+    LU = fbuf[o + 84 : o + 148].reshape((8, 8))
+    gHU = fbuf[o + 148 : o + 160].reshape((6, 2))
+    erow = fbuf[o + 160 : o + 166].reshape((2, 3))
+    mug = fbuf[o + 166 : o + 168]
+    dmug = fbuf[o + 168 : o + 170]
+    ctq = fbuf[o + 170 : o + 171]
+    eg = fbuf[o + 172 : o + 174]
+    work = fbuf[o + 176 : o + 240 + 6 * n]
+    return x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work
+
+
+@njit
+def iviews(ibuf, n):
+    """Named views of the integer workspace: ``wcnt``, ``wl``, ``gw``, ``fixed``, ``free``,
+    ``piv``."""
+    wcnt = ibuf[:n]
+    wl = ibuf[n : 4 * n].reshape((n, 3))
+    gw = ibuf[4 * n : 4 * n + 2]
+    fixed = ibuf[4 * n + 2 : 5 * n + 2]
+    free = ibuf[5 * n + 2 : 5 * n + 10]
+    piv = ibuf[5 * n + 10 : 5 * n + 18]
+    return wcnt, wl, gw, fixed, free, piv
