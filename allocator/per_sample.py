@@ -11,7 +11,7 @@ from .metrics import penalty_values
 from .problem import AllocationProblem, least_norm_solution
 from .result import Allocation, Certificate, Status
 from .settings import Settings
-from .step import SAMPLE_BACKENDS, StepAllocator
+from .step import DEFAULT_SAMPLE_BACKEND, SAMPLE_BACKENDS, StepAllocator
 from .verification import verify
 
 __all__ = ["least_norm_allocation", "step_allocation"]
@@ -45,9 +45,11 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
     """Greedy step horizon: at each sample ``min V_t`` given the previous sample's forces.
 
     ``w = 0`` is the per-sample min-max. Every sample's LP is certified by its multipliers;
-    the result's gap is the worst sample's.
+    the result's gap is the worst sample's. With the active set (the default) the whole
+    trajectory runs in one compiled loop (:meth:`StepAllocator.allocate_batch`); ``info``
+    counts the samples it left to DAQP (``fallbacks``).
     """
-    solver = solver or "daqp"
+    solver = solver or DEFAULT_SAMPLE_BACKEND
     if solver not in SAMPLE_BACKENDS:
         raise InvalidProblemError("solver", f"unknown step-horizon solver {solver!r}; one of "
                                   f"{', '.join(SAMPLE_BACKENDS)}")
@@ -59,6 +61,27 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
     t0 = time.perf_counter()
     alloc = StepAllocator(n, w, max_mutation=None if mm is None else mm[0],
                           force_scale=problem.force_scale, backend=solver, tol=settings.gap_tol)
+    if solver == "active_set":
+        try:
+            batch = alloc.allocate_batch(problem.J, problem.b, problem.lower, problem.upper)
+        except InfeasibleError as err:
+            raise _explain_infeasible(problem, err.sample, err) from err
+        F, bounds, gaps, iters = batch.forces, batch.bound, batch.gap, int(batch.iterations.sum())
+    else:
+        F, bounds, gaps, iters = _step_by_step(problem, alloc)
+    elapsed = time.perf_counter() - t0
+    verify(problem, F, solver, settings.gap_tol)
+    V_t = penalty_values(F, w)
+    cert = Certificate(float(V_t.max()), float(bounds.max()), float(gaps.max()),
+                       f"{solver} multipliers, per sample (gap = worst sample)")
+    return Allocation(F, method, solver, Status.OPTIMAL, w, "step", float(V_t.max()), cert,
+                      elapsed, 0.0, {"iterations": iters, "sample_gaps": gaps,
+                                     "sample_bounds": bounds, "fallbacks": alloc.fallbacks})
+
+
+def _step_by_step(problem: AllocationProblem, alloc: StepAllocator):
+    """The step horizon one ``step()`` at a time (the general LP backends)."""
+    T, _, n = problem.J.shape
     F = np.empty((T, n))
     bounds = np.empty(T)
     gaps = np.empty(T)
@@ -76,14 +99,7 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
         bounds[t] = r.bound
         gaps[t] = r.gap
         iters += r.iterations
-    elapsed = time.perf_counter() - t0
-    verify(problem, F, solver, settings.gap_tol)
-    V_t = penalty_values(F, w)
-    cert = Certificate(float(V_t.max()), float(bounds.max()), float(gaps.max()),
-                       f"{solver} multipliers, per sample (gap = worst sample)")
-    return Allocation(F, method, solver, Status.OPTIMAL, w, "step", float(V_t.max()), cert,
-                      elapsed, 0.0, {"iterations": iters, "sample_gaps": gaps,
-                                     "sample_bounds": bounds, "fallbacks": alloc.fallbacks})
+    return F, bounds, gaps, iters
 
 
 def _explain_infeasible(problem, t, err) -> InfeasibleError:

@@ -2,8 +2,11 @@ r"""Online step allocator: one sample at a time, solver kept warm between sample
 
 At each sample it solves the penalty LP of :mod:`allocator.formulations.sample`
 (minimise :math:`V_t = H_t + w U_t` with the previous forces fixed; the first sample minimises
-:math:`H_1`). With DAQP (the default) the workspace is set up once and only updated, so
-consecutive samples start from the previous active set (typically 1--3 iterations).
+:math:`H_1`). The default backend, ``"active_set"``, is the compiled active-set method of
+:mod:`allocator.backends.active_set`: its workspace is allocated once, each sample starts from
+the previous sample's working set (no pivot on most samples of a smooth trajectory), and a
+whole trajectory runs in one compiled loop (:meth:`StepAllocator.allocate_batch`). A sample it
+cannot certify is solved by DAQP, and counted (:attr:`StepAllocator.fallbacks`).
 
 Every step is checked after the fact: dynamics residual, bounds and mutation recomputed from the
 returned forces, and a dual bound from the solver's multipliers gives the per-sample gap.
@@ -16,13 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .backends import active_set as _aset
 from .errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
 from .formulations.sample import BIG, SampleLP
 from .problem import _real
 
-__all__ = ["StepAllocator", "StepResult", "SAMPLE_BACKENDS"]
+__all__ = ["StepAllocator", "StepResult", "StepBatch", "SAMPLE_BACKENDS"]
 
-SAMPLE_BACKENDS = ("daqp", "highs", "clarabel")
+SAMPLE_BACKENDS = ("active_set", "daqp", "highs", "clarabel")
+"""Per-sample LP backends; the first is the default (DAQP when numba is missing)."""
+DEFAULT_SAMPLE_BACKEND = "active_set" if _aset.AVAILABLE else "daqp"
 
 _DAQP_EQUALITY = 5  # DAQP's constraint sense for an equality row (active and immutable)
 _CLARABEL_TOL = 1e-11  # Clarabel's gap and feasibility tolerances: its multipliers certify
@@ -47,6 +53,7 @@ class StepResult:
     residual : float [N]
         ``max |J_t tau_t - b_t|``.
     iterations : int
+        Pivots (active set) or the backend's iterations.
     dynamics_dual : (6,) or None
         Multipliers of :math:`J_t \tau_t = b_t` (scaled units; only their direction matters):
         by weak duality they bound the peak force of any sample whose dynamics they are
@@ -62,6 +69,29 @@ class StepResult:
     residual: float
     iterations: int
     dynamics_dual: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class StepBatch:
+    """A trajectory allocated sample after sample (:meth:`StepAllocator.allocate_batch`).
+
+    Attributes
+    ----------
+    forces : (T, n) [N]
+    V, bound, gap : (T,)
+        Each sample's ``V_t`` [N], its certified lower bound [N] and relative gap.
+    iterations : (T,) int
+        Pivots (active set) or backend iterations per sample.
+    fallbacks : int
+        Samples the active set could not certify, solved by DAQP (or HiGHS) instead.
+    """
+
+    forces: np.ndarray
+    V: np.ndarray
+    bound: np.ndarray
+    gap: np.ndarray
+    iterations: np.ndarray
+    fallbacks: int
 
 
 class StepAllocator:
@@ -80,9 +110,16 @@ class StepAllocator:
     force_scale : float [N]
         Force unit of a sample whose least-norm forces and previous forces all vanish (every
         other sample is scaled by its own peak force, :meth:`sample_scale`).
-    backend : {"daqp", "highs", "clarabel"}
+    backend : {"active_set", "daqp", "highs", "clarabel"}, optional
+        ``"active_set"`` (default): the compiled active-set method, DAQP for a sample it
+        cannot certify.
     tol : float
         Largest accepted relative gap and (scaled) residual.
+
+    Notes
+    -----
+    With ``backend="active_set"`` a call of :meth:`step` allocates no array but its result
+    (none with ``out=``): the solver's workspace is allocated here, once.
 
     Examples
     --------
@@ -92,7 +129,8 @@ class StepAllocator:
     """
 
     def __init__(self, n, w=0.0, lower=None, upper=None, max_mutation=None,
-                 force_scale=1000.0, backend="daqp", tol=1e-7):
+                 force_scale=1000.0, backend=None, tol=1e-7):
+        backend = DEFAULT_SAMPLE_BACKEND if backend is None else backend
         if not np.isfinite(w) or w < 0:
             raise InvalidProblemError("w", f"must be finite and >= 0, got {w}")
         if backend not in SAMPLE_BACKENDS:
@@ -110,7 +148,12 @@ class StepAllocator:
         self._upper = None if upper is None else np.broadcast_to(upper, (n,)).astype(float)
         self._mm = None if max_mutation is None else np.broadcast_to(max_mutation,
                                                                      (n,)).astype(float)
-        self._lp = SampleLP.allocate(self.n, self.w, normalised=backend == "daqp")
+        self._lp = SampleLP.allocate(self.n, self.w, normalised=backend in ("daqp", "active_set"))
+        if backend == "active_set" and not _aset.AVAILABLE:
+            raise InvalidProblemError("backend", "'active_set' needs numba; use 'daqp'")
+        if backend == "active_set":
+            self._ws = _Workspace(self.n, self._lower, self._upper, self._mm)
+        self._cold = True  # the active set's next sample starts from its crash
         self._model = None
         self._fixed: np.ndarray | None = None  # variables DAQP's model holds as equalities
         self._prev: np.ndarray | None = None  # [N]
@@ -122,6 +165,7 @@ class StepAllocator:
         """Forget the previous forces (the next sample is a first sample)."""
         self._prev = None
         self.samples = 0
+        self._cold = True
 
     def set_previous(self, forces) -> None:
         """Set the forces of the previous sample [N] (``None``: the next sample is a first).
@@ -134,8 +178,15 @@ class StepAllocator:
         f = np.asarray(forces, dtype=float)
         if f.shape != (self.n,) or not np.isfinite(f).all():
             raise InvalidProblemError("forces", f"expected {self.n} finite values, got {f.shape}")
-        self._prev = f.copy()
+        self._set_prev(f)
         self.samples = max(self.samples, 1)
+
+    def _set_prev(self, forces: np.ndarray) -> None:
+        if self.backend == "active_set":
+            self._ws.prev[:] = forces
+            self._prev = self._ws.prev
+        else:
+            self._prev = forces.copy()
 
     @property
     def previous(self) -> np.ndarray | None:
@@ -164,12 +215,141 @@ class StepAllocator:
         return s if np.isfinite(s) and s > 0 else self.scale
 
     def step(self, J_t, b_t, lower=None, upper=None,
-             least_norm_peak: float | None = None) -> StepResult:
+             least_norm_peak: float | None = None, out: np.ndarray | None = None) -> StepResult:
         """Allocate one sample. ``J_t``: (6, n); ``b_t``: (6,) [N, N·m].
 
         ``lower``/``upper`` override the bounds for this sample only ((n,) [N]);
-        ``least_norm_peak`` see :meth:`sample_scale`.
+        ``least_norm_peak`` see :meth:`sample_scale` (the active set computes its own);
+        ``out`` (n,) float array: the forces are written there and the result's ``forces`` is
+        ``out`` (with the active set, its ``dynamics_dual`` is then the workspace's own
+        array, overwritten by the next call).
         """
+        if self.backend == "active_set":
+            return self._step_active_set(J_t, b_t, lower, upper, out)
+        r = self._step_lp(J_t, b_t, lower, upper, least_norm_peak)
+        if out is not None:
+            out[:] = r.forces
+            r = StepResult(out, *(getattr(r, f) for f in StepResult.__dataclass_fields__
+                                  if f != "forces"))
+        return r
+
+    def _step_active_set(self, J_t, b_t, lower, upper, out) -> StepResult:
+        ws = self._ws
+        J_t = _as_float("J_t", J_t)
+        b_t = _as_float("b_t", b_t)
+        if J_t.shape != (6, self.n) or b_t.shape != (6,):
+            raise InvalidProblemError("J_t", f"expected (6, {self.n}) and b_t (6,), got "
+                                      f"{J_t.shape} and {b_t.shape}")
+        lo = ws.lo if lower is None else ws.bound("lower", lower)
+        hi = ws.hi if upper is None else ws.bound("upper", upper)
+        st = _aset.allocate_sample(J_t, b_t, lo, hi, ws.K, ws.prev, self._prev is not None,
+                                   self.w, self.scale, self.tol, ws.max_iter, self._cold,
+                                   ws.fbuf, ws.ibuf, ws.sbuf, ws.x, ws.y, ws.stats)
+        if st == _aset.NOT_FINITE:
+            raise InvalidProblemError("J_t", f"NaN or inf in sample {self.samples + 1}")
+        if st != _aset.OPTIMAL:
+            r = self._fallback(J_t, b_t, lo, hi, st)
+            if out is not None:
+                out[:] = r.forces
+                r = StepResult(out, *(getattr(r, f) for f in StepResult.__dataclass_fields__
+                                      if f != "forces"))
+            return r
+        self._cold = False
+        st_ = ws.stats
+        forces = ws.x.copy() if out is None else out
+        if out is not None:
+            out[:] = ws.x
+        np.negative(ws.y, out=ws.dual)  # the sign convention of SampleLP's multipliers
+        ws.prev[:] = ws.x
+        self._prev = ws.prev
+        self.samples += 1
+        return StepResult(forces, float(st_[0]), float(st_[1]), float(st_[2]), float(st_[3]),
+                          float(st_[4]), float(st_[5]), int(st_[6]),
+                          ws.dual.copy() if out is None else ws.dual)
+
+    def _fallback(self, J_t, b_t, lo, hi, status) -> StepResult:
+        """A sample the active set did not certify: DAQP (HiGHS if DAQP fails) solves it;
+        an infeasible sample raises there."""
+        log.info("sample %d: active set status %d; solved by DAQP", self.samples + 1, status)
+        self._cold = True
+        self.fallbacks += 1
+        return self._step_lp(J_t, b_t, lo, hi, None, "daqp")
+
+    def allocate_batch(self, J, b, lower=None, upper=None) -> StepBatch:
+        """Allocate a whole trajectory, sample after sample, from the current state.
+
+        ``J``: (T, 6, n); ``b``: (T, 6) [N, N·m]; ``lower``/``upper``: (T, n) [N], or
+        ``None`` for the allocator's own bounds. With the active set, one compiled loop runs
+        the samples; a sample it cannot certify is solved by DAQP and the loop goes on.
+
+        Raises
+        ------
+        InfeasibleError
+            At the first sample with no feasible force (``sample`` counted from 0 of ``J``).
+        """
+        J = _as_float("J", J)
+        b = _as_float("b", b)
+        T = J.shape[0]
+        if J.shape != (T, 6, self.n) or b.shape != (T, 6):
+            raise InvalidProblemError("J", f"expected (T, 6, {self.n}) and b (T, 6), got "
+                                      f"{J.shape} and {b.shape}")
+        if self.backend != "active_set":
+            return self._batch_lp(J, b, lower, upper)
+        ws = self._ws
+        lo = _stack_bounds(ws.lo, lower, T, "lower")
+        hi = _stack_bounds(ws.hi, upper, T, "upper")
+        F = np.empty((T, self.n))
+        Y = np.empty((T, 6))
+        S = np.empty((T, len(_aset.STATS)))
+        base = self.samples
+        t = 0
+        fallbacks = self.fallbacks
+        while t < T:
+            stop = _aset.allocate_batch(J, b, lo, hi, ws.K, ws.prev, self._prev is not None,
+                                        self.w, self.scale, self.tol, ws.max_iter, self._cold,
+                                        t, ws.fbuf, ws.ibuf, ws.sbuf, F, Y, S)
+            if stop > t:
+                self._cold = False
+                ws.prev[:] = F[stop - 1]
+                self._prev = ws.prev
+            if stop == T:
+                break
+            st = int(S[stop, 7])
+            self.samples = base + stop
+            if st == _aset.NOT_FINITE:
+                raise InvalidProblemError("J", f"NaN or inf in sample {stop + 1}")
+            try:
+                r = self._fallback(J[stop], b[stop], lo[stop], hi[stop], st)
+            except InfeasibleError as err:
+                raise InfeasibleError(str(err), sample=stop, violation=err.violation) from err
+            F[stop] = r.forces
+            S[stop, :7] = (r.H, r.U, r.V, r.bound, r.gap, r.residual, r.iterations)
+            ws.prev[:] = r.forces
+            self._prev = ws.prev
+            t = stop + 1
+        self.samples = base + T
+        return StepBatch(F, S[:, 2].copy(), S[:, 3].copy(), S[:, 4].copy(),
+                         S[:, 6].astype(int), self.fallbacks - fallbacks)
+
+    def _batch_lp(self, J, b, lower, upper) -> StepBatch:
+        T = J.shape[0]
+        F = np.empty((T, self.n))
+        S = np.empty((T, 4))
+        it = np.empty(T, dtype=int)
+        fallbacks = self.fallbacks
+        for t in range(T):
+            r = self.step(J[t], b[t], None if lower is None else lower[t],
+                          None if upper is None else upper[t])
+            F[t] = r.forces
+            S[t] = (r.V, r.bound, r.gap, 0.0)
+            it[t] = r.iterations
+        return StepBatch(F, S[:, 0].copy(), S[:, 1].copy(), S[:, 2].copy(), it,
+                         self.fallbacks - fallbacks)
+
+    def _step_lp(self, J_t, b_t, lower, upper, least_norm_peak,
+                 backend: str | None = None) -> StepResult:
+        """One sample by a general LP backend (DAQP, HiGHS, Clarabel) on the dense form."""
+        backend = backend or self.backend
         J_t = _real("J_t", J_t)
         b_t = _real("b_t", b_t)
         if J_t.shape != (6, self.n) or b_t.shape != (6,):
@@ -184,7 +364,7 @@ class StepAllocator:
         lp = self._lp
         lp.set_sample(J_t, b_t / sc, prev, None if lo is None else lo / sc,
                       None if hi is None else hi / sc, None if self._mm is None else self._mm / sc)
-        z, lam_z, lam_r, iters = self._solve(lp)
+        z, lam_z, lam_r, iters = self._solve(lp, backend)
         tau = z[: self.n]
         H = float(np.abs(tau).max())
         U = 0.0 if prev is None else float(np.abs(tau - prev).max())
@@ -194,10 +374,10 @@ class StepAllocator:
         gap = (V - bound) / max(V, 1.0 / sc)  # relative above 1 N
         res = float(np.abs(J_t @ tau - b_t / sc).max())
         if not (gap <= self.tol and res <= self.tol * max(1.0, np.abs(b_t).max() / sc)):
-            raise NotOptimalError(self.backend, f"sample {self.samples + 1}: gap {gap:.2e}, "
+            raise NotOptimalError(backend, f"sample {self.samples + 1}: gap {gap:.2e}, "
                                   f"residual {res:.2e} exceed tolerance {self.tol:g}")
         forces = tau * sc
-        self._prev = forces.copy()
+        self._set_prev(forces)
         self.samples += 1
         return StepResult(forces, H * sc, U * sc, V * sc, bound * sc, max(gap, 0.0), res * sc,
                           iters, np.array(lam_r[:6], dtype=float))
@@ -209,10 +389,10 @@ class StepAllocator:
         return InfeasibleError(f"sample {self.samples + 1}: no force satisfies the dynamics and "
                                f"the {what} ({detail})", sample=self.samples)
 
-    def _solve(self, lp: SampleLP):
-        if self.backend == "daqp":
+    def _solve(self, lp: SampleLP, backend: str):
+        if backend == "daqp":
             return self._solve_daqp(lp)
-        if self.backend == "highs":
+        if backend == "highs":
             return self._solve_highs(lp)
         return self._solve_clarabel(lp)
 
@@ -332,3 +512,54 @@ class StepAllocator:
         yz_lo[zl] = y[6 + ny + zu.size :]
         lam_z, lam_r = self._lam_from_ub(lp, y[:6], y[6 : 6 + ny], yz_lo, yz_hi, up, dn)
         return np.asarray(sol.x), lam_z, lam_r, int(sol.iterations)
+
+
+class _Workspace:
+    """The active set's arrays for ``n`` legs, allocated once per :class:`StepAllocator`."""
+
+    def __init__(self, n, lower, upper, max_mutation):
+        fs, is_ = _aset.workspace_sizes(n)
+        self.n = n
+        self.fbuf = np.zeros(fs)
+        self.ibuf = np.zeros(is_, dtype=np.int64)
+        self.sbuf = np.zeros(_aset.sample_workspace(n))
+        self.x = np.zeros(n)
+        self.y = np.zeros(6)
+        self.dual = np.zeros(6)
+        self.prev = np.zeros(n)
+        self.stats = np.zeros(len(_aset.STATS))
+        self.lo = np.full(n, -np.inf) if lower is None else lower.copy()
+        self.hi = np.full(n, np.inf) if upper is None else upper.copy()
+        self.K = np.full(n, np.inf) if max_mutation is None else max_mutation.copy()
+        self.max_iter = 50 + 4 * n
+        self._lo = np.zeros(n)
+        self._hi = np.zeros(n)
+
+    def bound(self, name, value) -> np.ndarray:
+        """A per-call bound as a contiguous (n,) float array (a view when it is one)."""
+        a = np.asarray(value, dtype=float)
+        if a.shape != (self.n,):
+            raise InvalidProblemError(name, f"expected ({self.n},), got {a.shape}")
+        if np.isnan(a).any():
+            raise InvalidProblemError(name, "NaN bound")
+        return np.ascontiguousarray(a)
+
+
+def _as_float(name, a) -> np.ndarray:
+    """``a`` as a C-contiguous float64 array: itself when it is one (the control loop's case,
+    no copy, no check), else checked by :func:`allocator.problem._real` and converted."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(_real(name, a))
+
+
+def _stack_bounds(default, given, T, name) -> np.ndarray:
+    n = default.size
+    if given is None:
+        return np.broadcast_to(default, (T, n)).copy()
+    a = np.ascontiguousarray(given, dtype=float)
+    if a.shape != (T, n):
+        raise InvalidProblemError(name, f"expected ({T}, {n}), got {a.shape}")
+    if np.isnan(a).any():
+        raise InvalidProblemError(name, "NaN bound")
+    return a

@@ -13,7 +13,7 @@ __all__ = ["AVAILABLE", "njit"]
 AVAILABLE = numba is not None
 """Whether the compiled solver can run (otherwise the step allocator uses DAQP)."""
 
-_OPTIONS = dict(nogil=True, cache=True, error_model="numpy")
+_OPTIONS = dict(nogil=True, cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
 
 
 def njit(fn):

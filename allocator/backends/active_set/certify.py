@@ -21,12 +21,12 @@ __all__ = ["certify"]
 
 
 @njit
-def certify(J, b, lo, hi, p, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, out):
+def certify(Jt, b, lo, hi, p, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, out):
     """Fill ``out[:4]`` with ``H, U, V`` of the forces ``x`` and the bound on ``V``, and
-    ``out[4]`` with ``max |J x - b|`` (all scaled). ``has_prev``: whether ``p`` holds previous
+    ``out[4]`` with ``max |J x - b|`` (all scaled; ``out`` (11,), ``out[5:]`` scratch). ``has_prev``: whether ``p`` holds previous
     forces; ``rows``: whether the LP has the mutation rows (not when ``w = 0``: ``u`` costs
     nothing, and the rows never bind)."""
-    n = J.shape[1]
+    n = Jt.shape[0]
     c_h = 1.0 / (1.0 + w)
     c_u = w / (1.0 + w)
     H = 0.0
@@ -38,13 +38,17 @@ def certify(J, b, lo, hi, p, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fix
             U = max(U, abs(x[j] - p[j]))
             pmax = max(pmax, abs(p[j]))
     V = H + w * U
+    r6 = out[5:11]
+    for i in range(6):
+        r6[i] = -b[i]
+    for j in range(n):
+        xj = x[j]
+        for i in range(6):
+            r6[i] += Jt[j, i] * xj
     res = 0.0
     d = 0.0
     for i in range(6):
-        acc = -b[i]
-        for j in range(n):
-            acc += J[i, j] * x[j]
-        res = max(res, abs(acc))
+        res = max(res, abs(r6[i]))
         d += y[i] * b[i]
     rh = c_h
     ru = c_u
@@ -52,7 +56,7 @@ def certify(J, b, lo, hi, p, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fix
     for j in range(n):
         g = 0.0
         for i in range(6):
-            g += J[i, j] * y[i]
+            g += Jt[j, i] * y[i]
         r = -g
         if not fixed[j]:
             for k in range(wcnt[j]):

@@ -82,7 +82,7 @@ def exists(t, has_prev, lo, hi):
 
 
 @njit
-def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU):
+def assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU):
     """Build and factor ``M`` for the working set; return ``(nF, nE, ok)``.
 
     ``free``: (8,) the free legs found; ``erow``: (2, 3) of each ``(h, u)`` row its owner
@@ -90,7 +90,7 @@ def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU):
     ``e_h``, ``e_u`` as floats in columns 1, 2; ``gHU``: (6, 2) the columns ``g_H``, ``g_U``.
     ``ok`` is false when ``W`` is not a vertex (wrong count, or ``M`` singular).
     """
-    n = J.shape[1]
+    n = Jt.shape[0]
     nF = 0
     nE = 0
     for i in range(6):
@@ -110,11 +110,11 @@ def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU):
         if h1 != 0.0:
             f = -s1 * h1
             for i in range(6):
-                gHU[i, 0] += f * J[i, j]
+                gHU[i, 0] += f * Jt[j, i]
         if u1 != 0.0:
             f = -s1 * u1
             for i in range(6):
-                gHU[i, 1] += f * J[i, j]
+                gHU[i, 1] += f * Jt[j, i]
         for k in range(1, c):
             if nE >= MAXE:
                 return nF, nE + 1, False
@@ -139,7 +139,7 @@ def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU):
             M[r, c] = 0.0
     for c in range(nF):
         for i in range(6):
-            M[i, c] = J[i, free[c]]
+            M[i, c] = Jt[free[c], i]
     for i in range(6):
         M[i, nF] = gHU[i, 0]
         M[i, nF + 1] = gHU[i, 1]
@@ -223,7 +223,7 @@ def _solve_t(LU, piv, m, v):
 
 
 @njit
-def primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, jd, kd, eg):
+def primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, jd, kd, eg):
     """Solve for the point of ``W`` (``jd < -2``), or for the direction that keeps every other
     constraint of ``W`` active and opens constraint ``(jd, kd)`` at unit rate (``jd = -1 - g``:
     global ``g``). Writes the forces (or their rates) in ``x[:n]`` and returns ``(h, u)``.
@@ -231,7 +231,7 @@ def primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, 
     Fixed legs keep ``x[j]`` as set by the caller in the point, and 0 in a direction.
     ``eg`` (2,): the right-hand sides of the global constraints ``-h <= eg[0]``,
     ``-u <= eg[1]`` (minus the fixed legs' peak force and mutation)."""
-    n = J.shape[1]
+    n = Jt.shape[0]
     direction = jd > -3
     m = 6 + nE
     for i in range(6):
@@ -240,7 +240,7 @@ def primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, 
         if fixed[j]:
             if not direction:
                 for i in range(6):
-                    v[i] -= J[i, j] * x[j]
+                    v[i] -= Jt[j, i] * x[j]
             continue
         if wcnt[j] == 0:
             continue
@@ -250,7 +250,7 @@ def primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, 
         if e1 != 0.0:
             f = s1 * e1
             for i in range(6):
-                v[i] -= f * J[i, j]
+                v[i] -= f * Jt[j, i]
     for r in range(nE):
         own = int(erow[r, 0])
         if own < 0:
@@ -287,14 +287,14 @@ def primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, 
 
 
 @njit
-def dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, ch, cu, jq,
+def dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, ch, cu, jq,
          y, mu, mug):
     r"""Multipliers of ``W`` for the cost ``c~`` with ``c~_h = ch``, ``c~_u = cu`` and force
     components ``ct`` ((n,), or, with ``jq >= 0``, the single entry ``ct[0]`` at leg ``jq``):
     ``c~ = J^T y - sum_W mu_i n_i``. Writes ``y`` (6,), ``mu`` (n, 3) per leg in the order of
     ``wl``, ``mug`` (2,) for the global constraints (0 where not in ``W``).
     """
-    n = J.shape[1]
+    n = Jt.shape[0]
     m = 6 + nE
     rh = ch
     ru = cu
@@ -331,7 +331,7 @@ def dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, ch, 
             continue
         g = 0.0
         for i in range(6):
-            g += J[i, j] * y[i]
+            g += Jt[j, i] * y[i]
         g -= _ct(ct, jq, j)
         for k in range(1, wcnt[j]):
             sk, _, _, _ = coef(wl[j, k], p[j], lo[j], hi[j])

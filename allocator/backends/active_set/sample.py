@@ -7,7 +7,7 @@ import numpy as np
 
 from ._compiled import njit
 from .certify import certify
-from .simplex import OPTIMAL, solve, views
+from .simplex import OPTIMAL, _least_norm, solve, views
 
 __all__ = ["allocate_sample", "allocate_batch", "NOT_CERTIFIED", "NOT_FINITE", "STATS"]
 
@@ -19,53 +19,6 @@ STATS = ("H", "U", "V", "bound", "gap", "residual", "pivots", "status")
 _TOL_P = 1e-11  # primal feasibility (scaled forces)
 _TOL_D = 1e-12  # dual feasibility (normalised costs)
 _WARM_ITER = 24  # pivots from the previous working set before starting from the crash
-
-
-@njit
-def _least_norm_peak(J, b, work):
-    """``max |J^T (J J^T)^-1 b|`` by a 6 x 6 Cholesky factor; -1 if ``J J^T`` is singular."""
-    n = J.shape[1]
-    G = work[:36].reshape((6, 6))
-    z = work[36:42]
-    for r in range(6):
-        for c in range(r + 1):
-            acc = 0.0
-            for j in range(n):
-                acc += J[r, j] * J[c, j]
-            G[r, c] = acc
-    big = 0.0
-    for r in range(6):
-        big = max(big, G[r, r])
-    for c in range(6):
-        d = G[c, c]
-        for k in range(c):
-            d -= G[c, k] * G[c, k]
-        if not d > 1e-24 * big:
-            return -1.0
-        d = np.sqrt(d)
-        G[c, c] = d
-        for r in range(c + 1, 6):
-            acc = G[r, c]
-            for k in range(c):
-                acc -= G[r, k] * G[c, k]
-            G[r, c] = acc / d
-    for r in range(6):
-        acc = b[r]
-        for k in range(r):
-            acc -= G[r, k] * z[k]
-        z[r] = acc / G[r, r]
-    for r in range(5, -1, -1):
-        acc = z[r]
-        for k in range(r + 1, 6):
-            acc -= G[k, r] * z[k]
-        z[r] = acc / G[r, r]
-    peak = 0.0
-    for j in range(n):
-        acc = 0.0
-        for i in range(6):
-            acc += J[i, j] * z[i]
-        peak = max(peak, abs(acc))
-    return peak
 
 
 @njit
@@ -84,8 +37,10 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
     los = sbuf[6 : 6 + n]
     his = sbuf[6 + n : 6 + 2 * n]
     ps = sbuf[6 + 2 * n : 6 + 3 * n]
-    cert = sbuf[6 + 3 * n : 12 + 3 * n]
-    work = sbuf[12 + 3 * n : 60 + 3 * n]
+    cert = sbuf[6 + 3 * n : 18 + 3 * n]
+    work = sbuf[18 + 3 * n : 66 + 3 * n]
+    Jt = sbuf[66 + 3 * n : 66 + 9 * n].reshape((n, 6))
+    tau = sbuf[66 + 9 * n : 66 + 10 * n]
     for k in range(8):
         stats[k] = np.nan
     finite = True
@@ -96,7 +51,16 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
     if not finite:
         stats[7] = NOT_FINITE
         return NOT_FINITE
-    sc = _least_norm_peak(J, b, work)
+    for j in range(n):
+        for i in range(6):
+            Jt[j, i] = J[i, j]
+    sc = -1.0
+    nofix = ibuf[4 * n + 2 : 5 * n + 2]  # cleared here; solve() sets the fixed legs
+    for j in range(n):
+        nofix[j] = 0
+    if _least_norm(Jt, b, nofix, work, tau):
+        for j in range(n):
+            sc = max(sc, abs(tau[j]))
     if has_prev:
         for j in range(n):
             sc = max(sc, abs(prev[j]))
@@ -122,7 +86,7 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
     last = ibuf[ibuf.shape[0] - 1]  # whether the working set held has mutation rows
     cold = cold or last != (1 if rows else 0)
     ibuf[ibuf.shape[0] - 1] = 1 if rows else 0
-    status, it = solve(J, bs, los, his, ps, rows, 1.0 / (1.0 + w), w / (1.0 + w), cold,
+    status, it = solve(Jt, bs, los, his, ps, rows, 1.0 / (1.0 + w), w / (1.0 + w), cold,
                        max_iter, _WARM_ITER, _TOL_P, _TOL_D, fbuf, ibuf)
     stats[6] = it
     if status != OPTIMAL:
@@ -134,7 +98,7 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
     wl = ibv[n : 4 * n].reshape((n, 3))
     gw = ibv[4 * n : 4 * n + 2]
     fixed = ibv[4 * n + 2 : 5 * n + 2]
-    certify(J, bs, los, his, ps, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, cert)
+    certify(Jt, bs, los, his, ps, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, cert)
     V = cert[2]
     gap = (V - cert[3]) / max(V, 1.0 / sc)
     stats[0] = cert[0] * sc
@@ -175,4 +139,4 @@ def allocate_batch(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, co
 
 def sample_workspace(n: int) -> int:
     """Length of the scaled-data workspace ``sbuf`` for ``n`` legs."""
-    return 3 * n + 64
+    return 10 * n + 80

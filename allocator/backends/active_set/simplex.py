@@ -75,20 +75,24 @@ def _add(wcnt, wl, gw, j, t):
 
 
 @njit
-def _least_norm(J, b, fixed, work, out):
+def _least_norm(Jt, b, fixed, work, out):
     """``out = J^T (J J^T)^-1 b`` over the legs that are not fixed (6 x 6 Cholesky factor);
     false if ``J J^T`` is singular."""
-    n = J.shape[1]
+    n = Jt.shape[0]
     G = work[:36].reshape((6, 6))
     z = work[36:42]
     big = 0.0
     for r in range(6):
         for c in range(r + 1):
-            acc = 0.0
-            for j in range(n):
-                if not fixed[j]:
-                    acc += J[r, j] * J[c, j]
-            G[r, c] = acc
+            G[r, c] = 0.0
+    for j in range(n):
+        if fixed[j]:
+            continue
+        for r in range(6):
+            a = Jt[j, r]
+            for c in range(r + 1):
+                G[r, c] += a * Jt[j, c]
+    for r in range(6):
         big = max(big, G[r, r])
     for c in range(6):
         d = G[c, c]
@@ -117,13 +121,13 @@ def _least_norm(J, b, fixed, work, out):
         acc = 0.0
         if not fixed[j]:
             for i in range(6):
-                acc += J[i, j] * z[i]
+                acc += Jt[j, i] * z[i]
         out[j] = acc
     return True
 
 
 @njit
-def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
+def _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
     """A crash vertex from the least-norm forces ``tau0`` (after previous forces ``p``: the
     least-norm change, ``tau0 = p + J^+ (b - J p)``): every leg tied in the direction of its
     least-norm force (at a first sample ``tau = +-h`` with ``u = u_0`` held) or change
@@ -131,14 +135,14 @@ def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
     among the smallest least-norm forces (changes) for columns independent of the tied legs'
     sum. ``tau0`` enters with the fixed legs' forces. False when no such columns exist (``J``
     of rank below 6)."""
-    n = J.shape[1]
+    n = Jt.shape[0]
     r = work[42:48]
     for i in range(6):
         r[i] = b[i]
         for j in range(n):
             if fixed[j] or has_prev:
-                r[i] -= J[i, j] * (tau0[j] if fixed[j] else p[j])
-    if not _least_norm(J, r, fixed, work, tau0):
+                r[i] -= Jt[j, i] * (tau0[j] if fixed[j] else p[j])
+    if not _least_norm(Jt, r, fixed, work, tau0):
         return False
     for j in range(n):
         if has_prev and not fixed[j]:
@@ -158,7 +162,7 @@ def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
         wl[j, 0] = (2 if up else 3) if has_prev else (0 if up else 1)
         sg = 1.0 if up else -1.0
         for i in range(6):
-            g[i] += sg * J[i, j]
+            g[i] += sg * Jt[j, i]
         scale = max(scale, abs(tau0[j]))
     gw[0] = 1 if has_prev else 0
     gw[1] = 0 if has_prev else 1
@@ -170,8 +174,8 @@ def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
     big = 0.0
     for j in range(n):
         for i in range(6):
-            R[i, j] = J[i, j]
-            big = max(big, abs(J[i, j]))
+            R[i, j] = Jt[j, i]
+            big = max(big, abs(Jt[j, i]))
     if gn > 1e-10 * big:
         for i in range(6):
             g[i] /= gn
@@ -193,7 +197,7 @@ def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
             # independent enough (relative to the leg's own column), then the smallest force
             a = 0.0
             for i in range(6):
-                a += J[i, j] * J[i, j]
+                a += Jt[j, i] * Jt[j, i]
             if s <= 1e-6 * a or s <= (1e-10 * big) ** 2:
                 continue
             score = abs(tau0[j] - (p[j] if has_prev else 0.0)) / np.sqrt(s / a)
@@ -231,15 +235,44 @@ def _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland, tol
     for j in range(n):
         if fixed[j]:
             continue
+        mask = 0
+        for k in range(wcnt[j]):
+            mask |= 1 << wl[j, k]
+        xj = x[j]
         for t in range(TYPES):
-            if not exists(t, has_prev, lo[j], hi[j]) or _in_w(wcnt, wl, j, t) >= 0:
-                continue
-            s, ch, cu, e = coef(t, p[j], lo[j], hi[j])
-            viol = s * x[j] + ch * h + cu * u - e
-            if viol > bv:
+            if t == 0:
+                viol = xj - h
+            elif t == 1:
+                viol = -xj - h
+            elif t == 2:
+                if not has_prev:
+                    break
+                viol = xj - u - p[j]
+            elif t == 3:
+                viol = p[j] - xj - u
+            elif t == 4:
+                viol = xj - hi[j]  # -inf where no bound
+            else:
+                viol = lo[j] - xj
+            if viol > bv and not (mask >> t) & 1:
                 bv = viol
                 bj = j
                 bt = t
+                if bland:
+                    return bj, bt, bv
+        if not has_prev:
+            viol = xj - hi[j]
+            if viol > bv and not (mask >> 4) & 1:
+                bv = viol
+                bj = j
+                bt = 4
+                if bland:
+                    return bj, bt, bv
+            viol = lo[j] - xj
+            if viol > bv and not (mask >> 5) & 1:
+                bv = viol
+                bj = j
+                bt = 5
                 if bland:
                     return bj, bt, bv
     for g in range(2):
@@ -255,7 +288,7 @@ def _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland, tol
 
 
 @njit
-def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p, tol_d, fbuf,
+def solve(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p, tol_d, fbuf,
           ibuf):
     r"""Solve one sample (scaled data, module docstring). Returns ``(status, pivots)``.
 
@@ -267,7 +300,7 @@ def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p,
     ``fbuf[n]``/``fbuf[n + 1]`` ``h``/``u``, and the multipliers sit where
     :func:`views` finds them.
     """
-    n = J.shape[1]
+    n = Jt.shape[0]
     x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work = views(fbuf, n)
     wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
     nact = 0
@@ -297,38 +330,38 @@ def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p,
                     k += 1
                 else:
                     _remove(wcnt, wl, gw, j, k)
-    st, it = _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter if cold else warm_iter,
+    st, it = _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter if cold else warm_iter,
                   tol_p, tol_d, fbuf, ibuf)
     if not cold and st != OPTIMAL and st != INFEASIBLE:
         # the previous working set is far from this sample's: start again from the crash
-        st, it2 = _run(J, b, lo, hi, p, has_prev, c_h, c_u, True, max_iter, tol_p, tol_d, fbuf,
+        st, it2 = _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, True, max_iter, tol_p, tol_d, fbuf,
                        ibuf)
         it += it2
     return st, it
 
 
 @njit
-def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf, ibuf):
+def _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf, ibuf):
     """The phases of :func:`solve` from the working set in ``ibuf`` (``cold``: from the
     crash)."""
-    n = J.shape[1]
+    n = Jt.shape[0]
     x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work = views(fbuf, n)
     wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
-    nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+    nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
     if cold or not ok:
         for j in range(n):
             dx[j] = x[j]
-        if not _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, dx):
+        if not _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, dx):
             return SINGULAR, 0
-        nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
         if not ok:
             return SINGULAR, 0
     for j in range(n):
         ct[j] = 0.0
     sh = c_h
     su = c_u
-    h, u = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3, 0, eg)
-    dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
+    h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3, 0, eg)
+    dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
          y, mu, mug)
     qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
     if qt >= 0 and _min_mu(mu, mug, wcnt, gw, fixed)[2] < -tol_d:
@@ -350,7 +383,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf
                     sh += d
                 else:
                     su += d
-        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
+        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
              y, mu, mug)
     it = 0
     deg = 0
@@ -370,7 +403,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf
             ch = -1.0 if qj == -1 else 0.0
             cu = -1.0 if qj == -2 else 0.0
             ctq[0] = 0.0
-        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ctq, ch, cu,
+        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ctq, ch, cu,
              qj if qj >= 0 else n, dy, dmu, dmug)
         lj, lk, step = _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland)
         if lk < 0:
@@ -379,19 +412,19 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf
         _remove(wcnt, wl, gw, lj, lk)
         if not _add(wcnt, wl, gw, qj, qt):
             return SINGULAR, it
-        nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
         if not ok:
             return SINGULAR, it
-        h, u = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
+        h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
                       0, eg)
-        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
+        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
              y, mu, mug)
         qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
     # ---------------------------------------------------------------- primal phase
     if sh != c_h or su != c_u:
         for j in range(n):
             ct[j] = 0.0
-        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
+        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
              y, mu, mug)
     deg = 0
     while True:
@@ -403,7 +436,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf
             return ITERATION_LIMIT, it
         it += 1
         # open constraint (oj, ok_): every other constraint of W stays active
-        dh, du = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, dx,
+        dh, du = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, dx,
                         oj, ok_, eg)
         ej, et, step = _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl,
                                      gw, eg, bland)
@@ -413,12 +446,12 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf
         _remove(wcnt, wl, gw, oj, ok_)
         if not _add(wcnt, wl, gw, ej, et):
             return SINGULAR, it
-        nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
         if not ok:
             return SINGULAR, it
-        h, u = primal(J, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
+        h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
                       0, eg)
-        dual(J, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
+        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
              y, mu, mug)
     fbuf[n] = h
     fbuf[n + 1] = u
