@@ -173,7 +173,8 @@ def add_allocation_arguments(group, w_help: str) -> None:
     add_pso_arguments(group)
     group.add_argument("--max-mutation", type=option_type("--max-mutation"), default=None,
                        metavar="K", help="K [N per sample] (constrained)")
-    group.add_argument("--solver", default=None, help="backend (step: daqp|highs|clarabel; "
+    group.add_argument("--solver", default=None,
+                       help="backend (step: active_set|daqp|highs|clarabel; "
                        "trajectory: ipm|clarabel|highs|linprog; mp with limits: a QP solver)")
     group.add_argument("--gap", type=option_type("--gap"), default=None, metavar="G",
                        help=f"penalty, trajectory: stop at a certified relative gap G "

@@ -120,8 +120,10 @@ def test_performance_consistent(quick_run):
         assert r["ipm_status"] == "optimal"
         if r["linprog_s"] is not None:
             assert r["objective_rel_diff"] < 1e-6
-    d, h = p["step_backends"]
+    a, d, h = p["step_backends"]
     assert d["V"] == pytest.approx(h["V"], rel=1e-6)
+    assert a["V"] == pytest.approx(h["V"], rel=1e-6)
+    assert p["step_latency"]["methods"]["active_set"]["agree_max_rel"] < 1e-7
     text = (quick_run / "performance.md").read_text()
     assert f"{ipm[0]['median_s']:.3f}" in text
     assert f"{p['daqp_over_highs_speed']:.1f}x" in text

@@ -34,7 +34,7 @@ def test_step_allocator_recovers_when_daqp_cycles():
     """A warm DAQP failure (exit flag -2, cycling) is retried cold and gives the same forces."""
     prob = synthetic_problem(T=6, n=12, seed=8)
     ref = allocate(prob, "penalty", w=50.0, horizon="step").forces
-    alloc = StepAllocator(12, w=50.0, force_scale=prob.force_scale)
+    alloc = StepAllocator(12, w=50.0, force_scale=prob.force_scale, backend="daqp")
     alloc.step(prob.J[0], prob.b[0])
 
     class Cycling:

@@ -124,7 +124,7 @@ def _step_backends(layout: str, w: float) -> list[dict]:
 
     prob = load_problem(layout)
     out = []
-    for backend in ("daqp", "highs"):
+    for backend in ("active_set", "daqp", "highs"):
         a, wall = timed(allocate, prob, "penalty", w=w, horizon="step", solver=backend)
         out.append({"layout": layout, "backend": backend, "T": prob.J.shape[0],
                     "time_s": wall, "samples_per_s": prob.J.shape[0] / wall, "V": a.V})
@@ -172,9 +172,13 @@ def run_performance(cfg: BenchmarkConfig, layouts: dict, rep: Reporter,
     rep(f"performance: trajectory target ({cfg.target_layout}, w = {w:g}, both stages), "
         "repeated", target_work(cfg))
     out["trajectory_target"] = trajectory_target(cfg)
-    rep(f"performance: step horizon DAQP vs HiGHS, {cfg.step_backend_layout}",
+    rep(f"performance: step horizon, active set vs DAQP vs HiGHS, {cfg.step_backend_layout}",
         step_backends_work(cfg))
     out["step_backends"] = _step_backends(cfg.step_backend_layout, w)
-    d, h = out["step_backends"]
+    a, d, h = out["step_backends"]
     out["daqp_over_highs_speed"] = d["samples_per_s"] / h["samples_per_s"]
+    out["active_set_over_daqp_speed"] = a["samples_per_s"] / d["samples_per_s"]
+    from ..bench_step import measure_layout
+
+    out["step_latency"] = measure_layout(cfg.step_backend_layout, ("active_set", "daqp"))
     return out

@@ -107,12 +107,25 @@ def performance_markdown(summary: dict) -> str:
                        f"{r['max_s']:.3f} | {r['runs']} | {r['iterations']} | "
                        f"{r['over_default']:.2f} | {_f(r['V'], '.6f')} | "
                        f"{_f(r['gap'], '.1e')} |")
-    out += ["", f"## Step horizon: DAQP vs HiGHS per sample (w = {p['w']:g})", "",
+    out += ["", f"## Step horizon: the active set vs DAQP vs HiGHS per sample (w = {p['w']:g})",
+            "", "`allocate(problem, 'penalty', w=w, horizon='step', solver=backend)`, the whole "
+            "trajectory (the active set in its compiled loop), verification included.", "",
             "| layout | backend | T | time [s] | samples/s | V [N] |", "|---|---|---|---|---|---|"]
     for r in p["step_backends"]:
         out.append(f"| {r['layout']} | {r['backend']} | {r['T']} | {r['time_s']:.3f} | "
                    f"{r['samples_per_s']:.0f} | {r['V']:.3f} |")
-    out += ["", f"DAQP / HiGHS throughput: {p['daqp_over_highs_speed']:.1f}x.", ""]
+    out += ["", f"DAQP / HiGHS throughput: {p['daqp_over_highs_speed']:.1f}x; active set / DAQP: "
+            f"{p['active_set_over_daqp_speed']:.1f}x.", ""]
+    lat = p.get("step_latency")
+    if lat:
+        out += [f"`StepAllocator.step()` once per sample, {lat['layout']}, bounds +-3000 N, "
+                "w = 500 (`python -m benchmarks.bench_step` measures every layout):", "",
+                "| backend | median [µs] | p99 [µs] | max [µs] | calls/s | agree with HiGHS |",
+                "|---|---|---|---|---|---|"]
+        for m, r in lat["methods"].items():
+            out.append(f"| {m} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {r['max_us']:.1f} | "
+                       f"{r['calls_per_s']:,.0f} | {r['agree_max_rel']:.1e} |")
+        out.append("")
     return "\n".join(out) + "\n"
 
 

@@ -87,8 +87,9 @@ def target_work(cfg: BenchmarkConfig) -> float:
 
 
 def step_backends_work(cfg: BenchmarkConfig) -> float:
-    """DAQP against HiGHS over the step horizon, and building the problem."""
-    return 0.5 + 0.05 * _n(cfg.step_backend_layout)
+    """The active set, DAQP and HiGHS over the step horizon, step() timed call by call with
+    HiGHS's reference per sample, and building the problem."""
+    return 2.0 + 0.15 * _n(cfg.step_backend_layout)
 
 
 def cosim_work(cfg: BenchmarkConfig, layout: str) -> float:

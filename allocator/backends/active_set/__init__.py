@@ -10,10 +10,23 @@ returned multipliers (:mod:`.certify`). docs/methods.md tells the method in full
 from __future__ import annotations
 
 from ._compiled import AVAILABLE
-from .sample import NOT_CERTIFIED, NOT_FINITE, STATS, allocate_batch, allocate_sample, \
-    sample_workspace
-from .simplex import INFEASIBLE, ITERATION_LIMIT, OPTIMAL, SINGULAR, TOO_FEW_LEGS, UNBOUNDED, \
-    workspace_sizes
+from .sample import (
+           NOT_CERTIFIED,
+           NOT_FINITE,
+           STATS,
+           allocate_batch,
+           allocate_sample,
+           sample_workspace,
+)
+from .simplex import (
+           INFEASIBLE,
+           ITERATION_LIMIT,
+           OPTIMAL,
+           SINGULAR,
+           TOO_FEW_LEGS,
+           UNBOUNDED,
+           workspace_sizes,
+)
 
 __all__ = ["AVAILABLE", "STATS", "OPTIMAL", "INFEASIBLE", "ITERATION_LIMIT", "SINGULAR",
            "UNBOUNDED", "TOO_FEW_LEGS", "NOT_CERTIFIED", "NOT_FINITE", "allocate_sample",

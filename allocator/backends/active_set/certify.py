@@ -23,9 +23,11 @@ __all__ = ["certify"]
 @njit
 def certify(Jt, b, lo, hi, p, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, out):
     """Fill ``out[:4]`` with ``H, U, V`` of the forces ``x`` and the bound on ``V``, and
-    ``out[4]`` with ``max |J x - b|`` (all scaled; ``out`` (11,), ``out[5:]`` scratch). ``has_prev``: whether ``p`` holds previous
-    forces; ``rows``: whether the LP has the mutation rows (not when ``w = 0``: ``u`` costs
-    nothing, and the rows never bind)."""
+    ``out[4]`` with ``max |J x - b|`` (all scaled; ``out`` (11,), ``out[5:]`` scratch).
+
+    ``Jt``: (n, 6), ``J`` transposed; ``has_prev``: whether ``p`` holds previous forces;
+    ``rows``: whether the LP has the mutation rows (not when ``w = 0``: ``u`` costs nothing,
+    and the rows never bind)."""
     n = Jt.shape[0]
     c_h = 1.0 / (1.0 + w)
     c_u = w / (1.0 + w)

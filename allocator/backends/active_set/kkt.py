@@ -21,9 +21,10 @@ type  constraint                  s    c_h    c_u    e
 ====  ==========================  ===  =====  =====  ============
 
 and two global ones, :math:`-h \le -h_0` and :math:`-u \le -u_0`, where ``h_0`` and ``u_0``
-are the peak force and mutation of the fixed (e.g. passive) legs, which leave the LP. A working set ``W`` (the
-constraints held active) is stored per leg: ``wcnt[j]`` of them, types ``wl[j, :wcnt[j]]``,
-the first one *primary*. A leg with none is *free*. The primary eliminates
+are the peak force and mutation of the fixed (e.g. passive) legs, which leave the LP. A
+working set ``W`` (the constraints held active) is stored per leg: ``wcnt[j]`` of them,
+types ``wl[j, :wcnt[j]]``, the first one *primary*. A leg with none is *free*. The primary
+eliminates
 :math:`\tau_j = s(e - c_h h - c_u u)`; every further constraint of the leg, and each global one
 in ``W``, becomes a row in ``(h, u)`` alone. What is left is square when ``W`` is a vertex:
 
@@ -34,7 +35,8 @@ in ``W``, becomes a row in ``(h, u)`` alone. What is left is square when ``W`` i
 with ``a_F`` the columns of the free legs and at most two ``(h, u)`` rows (more would be
 linearly dependent), so ``M`` has order 6, 7 or 8. Its primal solve gives every force; its
 transposed solve gives the dynamics multipliers ``y`` and, from them, the multiplier of every
-constraint in ``W`` in one pass over the legs.
+constraint in ``W`` in one pass over the legs. Every function takes ``Jt`` = ``J`` transposed,
+(n, 6), so that a leg's column is contiguous.
 """
 
 from __future__ import annotations

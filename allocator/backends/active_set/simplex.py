@@ -296,9 +296,9 @@ def solve(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p
     ``lo == hi`` fixes a leg, e.g. a passive one); ``p``: previous forces (ignored unless
     ``has_prev``); ``fbuf``, ``ibuf``: the workspace of :func:`workspace_sizes`, which keeps
     ``W`` from one call to the next. A warm start that needs more than ``warm_iter`` pivots
-    starts again from the crash (at most ``max_iter`` pivots). On return ``x = fbuf[:n]`` holds the forces,
-    ``fbuf[n]``/``fbuf[n + 1]`` ``h``/``u``, and the multipliers sit where
-    :func:`views` finds them.
+    starts again from the crash (at most ``max_iter`` pivots). On return ``x = fbuf[:n]``
+    holds the forces, ``fbuf[n]``/``fbuf[n + 1]`` ``h``/``u``, and the multipliers sit where
+    :func:`views` finds them. ``Jt``: (n, 6), ``J`` transposed.
     """
     n = Jt.shape[0]
     x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work = views(fbuf, n)
