@@ -33,6 +33,8 @@ BOUND = 3000.0  # [N]
 AGREE = 1e-9  # relative agreement with HiGHS demanded of V_t on every sample
 _BATCH_ROUNDS = 5
 _STEP_ROUNDS = 3  # rounds of step() calls for the active set (the others: one)
+PROXSUITE_LAYOUTS = ("1x2", "2x2")
+"""Layouts proxsuite runs on: beyond, its LPs take thousands of iterations a sample (minutes)."""
 
 
 class _Proxsuite:
@@ -149,68 +151,83 @@ def _run_steps(stepper, J, b, out):
 
 
 def measure_layout(layout: str, methods) -> dict:
-    from allocator import StepAllocator
+    """One layout: every method's step() latencies, the active set's batched throughput, and
+    each method's agreement with HiGHS (a method whose own answer fails certification is
+    recorded with its error)."""
+    from allocator import NotOptimalError
 
     problem = load_problem(layout)
     J, b = np.ascontiguousarray(problem.J), np.ascontiguousarray(problem.b)
     T, _, n = J.shape
     row = {"layout": layout, "n": n, "T": T, "methods": {}}
     for m in methods:
-        rec = {}
-        if m == "proxsuite":
-            px = _Proxsuite(n, W, BOUND)
-
-            def stepper(J_t, b_t, out, px=px):
-                return px.step(J_t, b_t)
-
-            F, lat = _run_steps(stepper, J, b, None)
-            lats = [lat]
-        else:
-            alloc = StepAllocator(n, W, lower=-BOUND, upper=BOUND, backend=m, tol=1e-7,
-                                  force_scale=problem.force_scale)
-            buf = np.empty(n)
-
-            def stepper(J_t, b_t, out, alloc=alloc):
-                return alloc.step(J_t, b_t, out=out).forces
-
-            lats = []
-            for _ in range(_STEP_ROUNDS if m == "active_set" else 1):
-                alloc.reset()
-                F, lat = _run_steps(stepper, J, b, buf)
-                lats.append(lat)
-            rec["fallbacks"] = alloc.fallbacks
-            if m == "active_set":
-                best = np.inf
-                for _ in range(_BATCH_ROUNDS):
-                    alloc.reset()
-                    t0 = time.perf_counter()
-                    batch = alloc.allocate_batch(J, b)
-                    best = min(best, time.perf_counter() - t0)
-                rec["batch_s"] = best
-                rec["batch_samples_per_s"] = T / best
-                rec["batch_same_as_step"] = float(np.abs(batch.forces - F).max())
-                rec["pivots_mean"] = float(batch.iterations[1:].mean())
-                rec["pivots_max"] = int(batch.iterations[1:].max())
-                rec["max_gap"] = float(batch.gap.max())
-        after = np.concatenate([x[1:] for x in lats])
-        rec.update(median_us=float(np.median(after) * 1e6),
-                   p99_us=float(np.percentile(after, 99) * 1e6),
-                   max_us=float(after.max() * 1e6), first_us=float(lats[0][0] * 1e6),
-                   calls_per_s=float(1.0 / after.mean()))
-        prev = np.vstack([F[:1] * np.nan, F[:-1]])
-        V = _V(F, None, 0.0)
-        V[1:] = _V(F[1:], prev[1:], W)
-        ref = _highs_given_previous(problem, F, W)
-        rel = np.abs(V - ref) / np.maximum(ref, 1.0)
-        rec["agree_max_rel"] = float(rel.max())
-        apart = rel > AGREE
-        rec["apart"] = int(apart.sum())
-        # where apart: is the method's V the lower one (HiGHS's is then the suboptimal one)?
-        rec["apart_lower"] = int((apart & (V < ref)).sum())
-        rec["agrees"] = bool(rel.max() <= AGREE)
-        rec["worst_sample"] = int(np.argmax(rel))
-        row["methods"][m] = rec
+        if m == "proxsuite" and layout not in PROXSUITE_LAYOUTS:
+            continue
+        try:
+            row["methods"][m] = _measure_method(m, problem, J, b)
+        except NotOptimalError as err:  # the backend's own answer is not certified
+            row["methods"][m] = {"error": str(err)}
     return row
+
+
+def _measure_method(m, problem, J, b) -> dict:
+    from allocator import StepAllocator
+
+    T, _, n = J.shape
+    rec = {}
+    if m == "proxsuite":
+        px = _Proxsuite(n, W, BOUND)
+
+        def stepper(J_t, b_t, out, px=px):
+            return px.step(J_t, b_t)
+
+        F, lat = _run_steps(stepper, J, b, None)
+        lats = [lat]
+    else:
+        alloc = StepAllocator(n, W, lower=-BOUND, upper=BOUND, backend=m, tol=1e-7,
+                              force_scale=problem.force_scale)
+        buf = np.empty(n)
+
+        def stepper(J_t, b_t, out, alloc=alloc):
+            return alloc.step(J_t, b_t, out=out).forces
+
+        lats = []
+        for _ in range(_STEP_ROUNDS if m == "active_set" else 1):
+            alloc.reset()
+            F, lat = _run_steps(stepper, J, b, buf)
+            lats.append(lat)
+        rec["fallbacks"] = alloc.fallbacks
+        if m == "active_set":
+            best = np.inf
+            for _ in range(_BATCH_ROUNDS):
+                alloc.reset()
+                t0 = time.perf_counter()
+                batch = alloc.allocate_batch(J, b)
+                best = min(best, time.perf_counter() - t0)
+            rec["batch_s"] = best
+            rec["batch_samples_per_s"] = T / best
+            rec["batch_same_as_step"] = float(np.abs(batch.forces - F).max())
+            rec["pivots_mean"] = float(batch.iterations[1:].mean())
+            rec["pivots_max"] = int(batch.iterations[1:].max())
+            rec["max_gap"] = float(batch.gap.max())
+    after = np.concatenate([x[1:] for x in lats])
+    rec.update(median_us=float(np.median(after) * 1e6),
+               p99_us=float(np.percentile(after, 99) * 1e6),
+               max_us=float(after.max() * 1e6), first_us=float(lats[0][0] * 1e6),
+               calls_per_s=float(1.0 / after.mean()))
+    prev = np.vstack([F[:1] * np.nan, F[:-1]])
+    V = _V(F, None, 0.0)
+    V[1:] = _V(F[1:], prev[1:], W)
+    ref = _highs_given_previous(problem, F, W)
+    rel = np.abs(V - ref) / np.maximum(ref, 1.0)
+    rec["agree_max_rel"] = float(rel.max())
+    apart = rel > AGREE
+    rec["apart"] = int(apart.sum())
+    # where apart: is the method's V the lower one (HiGHS's is then the suboptimal one)?
+    rec["apart_lower"] = int((apart & (V < ref)).sum())
+    rec["agrees"] = bool(rel.max() <= AGREE)
+    rec["worst_sample"] = int(np.argmax(rel))
+    return rec
 
 
 def _markdown(rows, machine, layouts) -> str:
@@ -220,7 +237,8 @@ def _markdown(rows, machine, layouts) -> str:
              f"{','.join(layouts)}`. `step()` called once per sample from Python (latencies "
              "after the first sample); *batched*: the active set's compiled loop over the "
              "trajectory (best of 5); *agree*: the largest relative difference of V_t from "
-             "HiGHS's optimum given the same previous forces, over every sample; *apart*: the "
+             "HiGHS's optimum given the same previous forces, over every sample (proxsuite on "
+             f"{', '.join(PROXSUITE_LAYOUTS)} only); *apart*: the "
              f"samples further than {AGREE:g} from it, and of those how many have the lower "
              "V_t (where HiGHS's own V_t is the higher one, its answer is the suboptimal one: "
              "every V_t of the active set is certified by its own dual bound).", "",
@@ -229,6 +247,10 @@ def _markdown(rows, machine, layouts) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         for m, rec in r["methods"].items():
+            if "error" in rec:
+                lines.append(f"| {r['layout']} | {r['n']} | {m} | failed: {rec['error']} "
+                             "| | | | | | | |")
+                continue
             bs = f"{rec['batch_samples_per_s']:,.0f}" if "batch_samples_per_s" in rec else ""
             fb = rec.get("fallbacks", "")
             lines.append(f"| {r['layout']} | {r['n']} | {m} | {rec['median_us']:.1f} | "
@@ -238,13 +260,13 @@ def _markdown(rows, machine, layouts) -> str:
     lines += ["", "Ratios measured in this run (DAQP / active set, per `step()` call):", ""]
     for r in rows:
         ms = r["methods"]
-        if "active_set" in ms and "daqp" in ms:
+        if "median_us" in ms.get("active_set", {}) and "median_us" in ms.get("daqp", {}):
             a, d = ms["active_set"], ms["daqp"]
             lines.append(f"- {r['layout']}: median {d['median_us'] / a['median_us']:.0f}x, "
                          f"p99/median of the active set {a['p99_us'] / a['median_us']:.2f}, "
                          f"pivots per sample {a['pivots_mean']:.2f} (max {a['pivots_max']})")
     grow = [(r["n"], r["methods"]["active_set"]["batch_s"]) for r in rows
-            if "active_set" in r["methods"]]
+            if "batch_s" in r["methods"].get("active_set", {})]
     if len(grow) >= 2:
         n_, t_ = np.log([g[0] for g in grow]), np.log([g[1] for g in grow])
         slope = float(np.polyfit(n_, t_, 1)[0])
@@ -263,7 +285,7 @@ def _plot(rows, out) -> None:
     fig, ax = plt.subplots(figsize=(6, 4))
     for m in METHODS:
         pts = [(r["n"], r["methods"][m]["median_us"], r["methods"][m]["p99_us"])
-               for r in rows if m in r["methods"]]
+               for r in rows if "median_us" in r["methods"].get(m, {})]
         if pts:
             n, med, p99 = zip(*pts, strict=True)
             line, = ax.loglog(n, med, "o-", label=f"{m} median")
