@@ -7,7 +7,7 @@ import numpy as np
 
 from ._compiled import njit
 from .certify import certify
-from .simplex import OPTIMAL, _least_norm, solve, views
+from .simplex import OPTIMAL, _least_norm, iviews, solve, views
 
 __all__ = ["allocate_sample", "allocate_batch", "NOT_CERTIFIED", "NOT_FINITE", "STATS"]
 
@@ -55,7 +55,7 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
         for i in range(6):
             Jt[j, i] = J[i, j]
     sc = -1.0
-    nofix = ibuf[4 * n + 2 : 5 * n + 2]  # cleared here; solve() sets the fixed legs
+    nofix = iviews(ibuf, n)[3]  # cleared: the scale counts every leg; solve() sets them again
     for j in range(n):
         nofix[j] = 0
     if _least_norm(Jt, b, nofix, work, tau):
@@ -93,11 +93,7 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
         stats[7] = status
         return status
     x, _, _, mu, _, y, _, _, _, _, _, _, mug, _, _, eg, _ = views(fbuf, n)
-    ibv = ibuf
-    wcnt = ibv[:n]
-    wl = ibv[n : 4 * n].reshape((n, 3))
-    gw = ibv[4 * n : 4 * n + 2]
-    fixed = ibv[4 * n + 2 : 5 * n + 2]
+    wcnt, wl, gw, fixed, _, _ = iviews(ibuf, n)
     certify(Jt, bs, los, his, ps, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, cert)
     V = cert[2]
     gap = (V - cert[3]) / max(V, 1.0 / sc)

@@ -409,16 +409,10 @@ def _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbu
         if lk < 0:
             return INFEASIBLE, it
         deg = deg + 1 if step <= 1e-14 else 0
-        _remove(wcnt, wl, gw, lj, lk)
-        if not _add(wcnt, wl, gw, qj, qt):
-            return SINGULAR, it
-        nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        ok, nF, nE, h, u = _swap(Jt, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
+                                 gHU, v, x, eg, ct, sh, su, y, mu, mug, lj, lk, qj, qt)
         if not ok:
             return SINGULAR, it
-        h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
-                      0, eg)
-        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
-             y, mu, mug)
         qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
     # ---------------------------------------------------------------- primal phase
     if sh != c_h or su != c_u:
@@ -443,19 +437,41 @@ def _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbu
         if et < 0:
             return UNBOUNDED, it
         deg = deg + 1 if step <= 1e-14 else 0
-        _remove(wcnt, wl, gw, oj, ok_)
-        if not _add(wcnt, wl, gw, ej, et):
-            return SINGULAR, it
-        nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        ok, nF, nE, h, u = _swap(Jt, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
+                                 gHU, v, x, eg, ct, c_h, c_u, y, mu, mug, oj, ok_, ej, et)
         if not ok:
             return SINGULAR, it
-        h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3,
-                      0, eg)
-        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
-             y, mu, mug)
     fbuf[n] = h
     fbuf[n + 1] = u
     return OPTIMAL, it
+
+
+@njit
+def _swap(Jt, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU, v, x, eg, ct, ch,
+          cu, y, mu, mug, oj, ok_, ej, et):
+    """One pivot of either phase: constraint ``ok_`` of leg ``oj`` leaves ``W``, type ``et`` of
+    leg ``ej`` enters (``j < 0``: global ``-1 - j``); then ``M`` is factored again and the point
+    and the multipliers (for the costs ``ct, ch, cu``) solved. Returns
+    ``(ok, nF, nE, h, u)``; ``ok`` false when the new ``W`` is not a vertex."""
+    _remove(wcnt, wl, gw, oj, ok_)
+    if not _add(wcnt, wl, gw, ej, et):
+        return False, 0, 0, 0.0, 0.0
+    nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+    if not ok:
+        return False, nF, nE, 0.0, 0.0
+    h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3, 0,
+                  eg)
+    dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, ch, cu, -1, y, mu,
+         mug)
+    return True, nF, nE, h, u
+
+
+@njit
+def _better(step, rate, best_step, best_rate, bland):
+    """Whether a ratio test's candidate beats the best so far: a shorter step, or (unless
+    under Bland's rule, which keeps the least index) an equal step with a larger rate."""
+    return step < best_step - 1e-15 or (not bland and step <= best_step + 1e-15
+                                        and rate > best_rate)
 
 
 @njit
@@ -502,7 +518,7 @@ def _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland):
             r = dmu[j, k]
             if r < -_PIVOT:
                 s = max(mu[j, k], 0.0) / -r
-                if s < bs - 1e-15 or (not bland and s <= bs + 1e-15 and -r > br):
+                if _better(s, -r, bs, br, bland):
                     bs = s
                     br = -r
                     bj = j
@@ -512,7 +528,7 @@ def _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland):
             r = dmug[g]
             if r < -_PIVOT:
                 s = max(mug[g], 0.0) / -r
-                if s < bs - 1e-15 or (not bland and s <= bs + 1e-15 and -r > br):
+                if _better(s, -r, bs, br, bland):
                     bs = s
                     br = -r
                     bj = -1 - g
@@ -540,7 +556,7 @@ def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw,
             if r > _PIVOT:
                 slack = e - (s * x[j] + ch * h + cu * u)
                 st = max(slack, 0.0) / r
-                if st < bs - 1e-15 or (not bland and st <= bs + 1e-15 and r > br):
+                if _better(st, r, bs, br, bland):
                     bs = st
                     br = r
                     bj = j
@@ -552,7 +568,7 @@ def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw,
         if r > _PIVOT:
             slack = eg[g] + (h if g == 0 else u)
             st = max(slack, 0.0) / r
-            if st < bs - 1e-15 or (not bland and st <= bs + 1e-15 and r > br):
+            if _better(st, r, bs, br, bland):
                 bs = st
                 br = r
                 bj = -1 - g
