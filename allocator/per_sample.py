@@ -45,9 +45,9 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
     """Greedy step horizon: at each sample ``min V_t`` given the previous sample's forces.
 
     ``w = 0`` is the per-sample min-max. Every sample's LP is certified by its multipliers;
-    the result's gap is the worst sample's. With the active set (the default) the whole
-    trajectory runs in one compiled loop (:meth:`StepAllocator.allocate_batch`); ``info``
-    counts the samples it left to DAQP (``fallbacks``).
+    the result's gap is the worst sample's. The samples run through
+    :meth:`StepAllocator.allocate_batch` (with the active set, the default, in one compiled
+    loop); ``info`` counts the samples the active set left to DAQP (``fallbacks``).
     """
     solver = solver or DEFAULT_SAMPLE_BACKEND
     if solver not in SAMPLE_BACKENDS:
@@ -61,14 +61,11 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
     t0 = time.perf_counter()
     alloc = StepAllocator(n, w, max_mutation=None if mm is None else mm[0],
                           force_scale=problem.force_scale, backend=solver, tol=settings.gap_tol)
-    if solver == "active_set":
-        try:
-            batch = alloc.allocate_batch(problem.J, problem.b, problem.lower, problem.upper)
-        except InfeasibleError as err:
-            raise _explain_infeasible(problem, err.sample, err) from err
-        F, bounds, gaps, iters = batch.forces, batch.bound, batch.gap, int(batch.iterations.sum())
-    else:
-        F, bounds, gaps, iters = _step_by_step(problem, alloc)
+    try:
+        batch = alloc.allocate_batch(problem.J, problem.b, problem.lower, problem.upper)
+    except InfeasibleError as err:
+        raise _explain_infeasible(problem, err.sample, err) from err
+    F, bounds, gaps, iters = batch.forces, batch.bound, batch.gap, int(batch.iterations.sum())
     elapsed = time.perf_counter() - t0
     verify(problem, F, solver, settings.gap_tol)
     V_t = penalty_values(F, w)
@@ -77,29 +74,6 @@ def step_allocation(problem: AllocationProblem, w: float, solver: str | None,
     return Allocation(F, method, solver, Status.OPTIMAL, w, "step", float(V_t.max()), cert,
                       elapsed, 0.0, {"iterations": iters, "sample_gaps": gaps,
                                      "sample_bounds": bounds, "fallbacks": alloc.fallbacks})
-
-
-def _step_by_step(problem: AllocationProblem, alloc: StepAllocator):
-    """The step horizon one ``step()`` at a time (the general LP backends)."""
-    T, _, n = problem.J.shape
-    F = np.empty((T, n))
-    bounds = np.empty(T)
-    gaps = np.empty(T)
-    iters = 0
-    lo, up = problem.lower, problem.upper
-    # every sample's least-norm peak force at once, for its own scale (StepAllocator.sample_scale)
-    peaks = np.abs(least_norm_solution(problem.J, problem.b)).max(axis=1)
-    for t in range(T):
-        try:
-            r = alloc.step(problem.J[t], problem.b[t], None if lo is None else lo[t],
-                           None if up is None else up[t], least_norm_peak=peaks[t])
-        except InfeasibleError as err:
-            raise _explain_infeasible(problem, t, err) from err
-        F[t] = r.forces
-        bounds[t] = r.bound
-        gaps[t] = r.gap
-        iters += r.iterations
-    return F, bounds, gaps, iters
 
 
 def _explain_infeasible(problem, t, err) -> InfeasibleError:

@@ -14,6 +14,7 @@ returned forces, and a dual bound from the solver's multipliers gives the per-sa
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 
@@ -22,7 +23,7 @@ import numpy as np
 from .backends import active_set as _aset
 from .errors import InfeasibleError, InvalidProblemError, NotOptimalError, SolverError
 from .formulations.sample import BIG, SampleLP
-from .problem import _real
+from .problem import _real, least_norm_solution
 
 __all__ = ["StepAllocator", "StepResult", "StepBatch", "SAMPLE_BACKENDS"]
 
@@ -226,12 +227,7 @@ class StepAllocator:
         """
         if self.backend == "active_set":
             return self._step_active_set(J_t, b_t, lower, upper, out)
-        r = self._step_lp(J_t, b_t, lower, upper, least_norm_peak)
-        if out is not None:
-            out[:] = r.forces
-            r = StepResult(out, *(getattr(r, f) for f in StepResult.__dataclass_fields__
-                                  if f != "forces"))
-        return r
+        return _into(self._step_lp(J_t, b_t, lower, upper, least_norm_peak), out)
 
     def _step_active_set(self, J_t, b_t, lower, upper, out) -> StepResult:
         ws = self._ws
@@ -248,12 +244,7 @@ class StepAllocator:
         if st == _aset.NOT_FINITE:
             raise InvalidProblemError("J_t", f"NaN or inf in sample {self.samples + 1}")
         if st != _aset.OPTIMAL:
-            r = self._fallback(J_t, b_t, lo, hi, st)
-            if out is not None:
-                out[:] = r.forces
-                r = StepResult(out, *(getattr(r, f) for f in StepResult.__dataclass_fields__
-                                      if f != "forces"))
-            return r
+            return _into(self._fallback(J_t, b_t, lo, hi, st), out)
         self._cold = False
         st_ = ws.stats
         forces = ws.x.copy() if out is None else out
@@ -332,16 +323,22 @@ class StepAllocator:
                          S[:, 6].astype(int), self.fallbacks - fallbacks)
 
     def _batch_lp(self, J, b, lower, upper) -> StepBatch:
+        """:meth:`allocate_batch` by a general LP backend, one :meth:`step` per sample."""
         T = J.shape[0]
         F = np.empty((T, self.n))
-        S = np.empty((T, 4))
+        S = np.empty((T, 3))
         it = np.empty(T, dtype=int)
         fallbacks = self.fallbacks
+        # every sample's least-norm peak force at once, for its own scale (sample_scale)
+        peaks = np.abs(least_norm_solution(J, b)).max(axis=1)
         for t in range(T):
-            r = self.step(J[t], b[t], None if lower is None else lower[t],
-                          None if upper is None else upper[t])
+            try:
+                r = self.step(J[t], b[t], None if lower is None else lower[t],
+                              None if upper is None else upper[t], least_norm_peak=peaks[t])
+            except InfeasibleError as err:
+                raise InfeasibleError(str(err), sample=t, violation=err.violation) from err
             F[t] = r.forces
-            S[t] = (r.V, r.bound, r.gap, 0.0)
+            S[t] = (r.V, r.bound, r.gap)
             it[t] = r.iterations
         return StepBatch(F, S[:, 0].copy(), S[:, 1].copy(), S[:, 2].copy(), it,
                          self.fallbacks - fallbacks)
@@ -532,8 +529,6 @@ class _Workspace:
         self.hi = np.full(n, np.inf) if upper is None else upper.copy()
         self.K = np.full(n, np.inf) if max_mutation is None else max_mutation.copy()
         self.max_iter = 50 + 4 * n
-        self._lo = np.zeros(n)
-        self._hi = np.zeros(n)
 
     def bound(self, name, value) -> np.ndarray:
         """A per-call bound as a contiguous (n,) float array (a view when it is one)."""
@@ -543,6 +538,14 @@ class _Workspace:
         if np.isnan(a).any():
             raise InvalidProblemError(name, "NaN bound")
         return np.ascontiguousarray(a)
+
+
+def _into(r: StepResult, out: np.ndarray | None) -> StepResult:
+    """``r`` with its forces written into ``out`` (and ``out`` as its ``forces``)."""
+    if out is None:
+        return r
+    out[:] = r.forces
+    return dataclasses.replace(r, forces=out)
 
 
 def _as_float(name, a) -> np.ndarray:
