@@ -103,10 +103,11 @@ class _Proxsuite:
         return forces
 
 
-def _V(F, prev, w):
-    H = np.abs(F).max(axis=1)
-    U = np.zeros(len(F)) if prev is None else np.abs(F - prev).max(axis=1)
-    return H + w * U
+def _V(F, w):
+    """``V_t`` of the forces ``F`` (T, n) [N] along their own path (the first sample: H)."""
+    V = np.abs(F).max(axis=1)
+    V[1:] += w * np.abs(np.diff(F, axis=0)).max(axis=1)
+    return V
 
 
 def _highs_given_previous(problem, F, w):
@@ -215,9 +216,7 @@ def _measure_method(m, problem, J, b) -> dict:
                p99_us=float(np.percentile(after, 99) * 1e6),
                max_us=float(after.max() * 1e6), first_us=float(lats[0][0] * 1e6),
                calls_per_s=float(1.0 / after.mean()))
-    prev = np.vstack([F[:1] * np.nan, F[:-1]])
-    V = _V(F, None, 0.0)
-    V[1:] = _V(F[1:], prev[1:], W)
+    V = _V(F, W)
     ref = _highs_given_previous(problem, F, W)
     rel = np.abs(V - ref) / np.maximum(ref, 1.0)
     rec["agree_max_rel"] = float(rel.max())

@@ -220,3 +220,29 @@ def test_bad_samples_are_rejected_with_the_place():
     J[2, 3] = np.nan
     with pytest.raises(InvalidProblemError, match="NaN or inf in sample 1"):
         alloc.step(J, np.zeros(6))
+
+
+@pytest.mark.parametrize("backend", ["active_set", "daqp"])
+def test_bad_bounds_and_batches_are_rejected_with_the_place(backend):
+    prob = synthetic_problem(T=4, n=12, seed=2)
+    alloc = StepAllocator(12, 10.0, backend=backend)
+    if backend == "active_set":
+        with pytest.raises(InvalidProblemError, match=r"lower: expected \(12,\), got \(5,\)"):
+            alloc.step(prob.J[0], prob.b[0], lower=np.zeros(5))
+        bad = np.full(12, -1e4)
+        bad[4] = np.nan
+        with pytest.raises(InvalidProblemError, match="upper: NaN bound"):
+            alloc.step(prob.J[0], prob.b[0], upper=bad)
+        with pytest.raises(InvalidProblemError, match=r"lower: expected \(4, 12\)"):
+            alloc.allocate_batch(prob.J, prob.b, lower=np.zeros((3, 12)))
+    with pytest.raises(InvalidProblemError, match=r"J: expected \(T, 6, 12\)"):
+        alloc.allocate_batch(prob.J[:, :, :5], prob.b)
+
+
+def test_a_batch_names_the_infeasible_sample_with_every_backend():
+    prob = synthetic_problem(T=10, n=12, seed=1, lower=-1e4, upper=1e4)
+    prob.b[6] *= 50.0
+    for backend in ("active_set", "highs"):
+        with pytest.raises(InfeasibleError, match="sample 7") as err:
+            allocate(prob, "minmax", solver=backend)
+        assert err.value.sample == 6

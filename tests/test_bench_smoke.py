@@ -325,3 +325,23 @@ def test_target_gap_benchmark_meets_its_targets(tmp_path):
         assert exact.V * (1 - 1e-7) <= r["V"] <= exact.V * (1 + r["gap"]) / (1 - 1e-7)
         assert f"| 0.001 | {r['T']:,} |" in text
     assert "grows" in text and not HISTORY.search(text)
+
+
+def test_bench_step_rejects_an_unknown_method(capsys):
+    from benchmarks import bench_step
+
+    assert bench_step.main(["--methods", "active_set,osqp", "--layouts", "1x2"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "error: --methods: unknown 'osqp'; one of active_set, daqp, highs, " \
+                          "proxsuite"
+
+
+def test_bench_step_measures_a_layout_side_by_side(tmp_path):
+    from benchmarks import bench_step
+
+    text = bench_step.run(("1x2",), ("active_set", "daqp"), tmp_path, progress=lambda s: None)
+    row = __import__("json").loads((tmp_path / "step.json").read_text())["rows"][0]
+    a = row["methods"]["active_set"]
+    assert a["agree_max_rel"] < 1e-9 and a["batch_same_as_step"] == 0.0
+    assert a["fallbacks"] == 0 and a["max_gap"] <= 1e-9
+    assert "| 1x2 | 12 | active_set |" in text and (tmp_path / "step.png").exists()
