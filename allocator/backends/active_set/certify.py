@@ -21,60 +21,71 @@ __all__ = ["certify"]
 
 
 @njit
-def certify(Jt, b, lo, hi, p, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, out):
+def certify(J, b, lo, hi, p, has_prev, rows, w, x, y, g, mu, mug, wcnt, wl, gw, fixed, eg, xe,
+            xh, xu, sg, out):
     """Fill ``out[:4]`` with ``H, U, V`` of the forces ``x`` and the bound on ``V``, and
-    ``out[4]`` with ``max |J x - b|`` (all scaled; ``out`` (11,), ``out[5:]`` scratch).
+    ``out[4]`` with ``max |J x - b|`` (all scaled; ``out`` (5,)).
 
-    ``Jt``: (n, 6), ``J`` transposed; ``has_prev``: whether ``p`` holds previous forces;
-    ``rows``: whether the LP has the mutation rows (not when ``w = 0``: ``u`` costs nothing,
-    and the rows never bind)."""
-    n = Jt.shape[0]
+    ``J``: (6, n); ``g``: ``J^T y`` as :func:`.kkt.dual` wrote it with ``y``; ``mu``: (3, n);
+    ``xe``, ``xh``, ``xu``, ``sg``: the primary constraints of the legs (:mod:`.kkt`), from
+    which the first multiplier of each leg is charged; ``has_prev``: whether ``p`` holds
+    previous forces; ``rows``: whether the LP has the mutation rows (not when ``w = 0``: ``u``
+    costs nothing, and the rows never bind)."""
+    n = J.shape[1]
     c_h = 1.0 / (1.0 + w)
     c_u = w / (1.0 + w)
     H = 0.0
     U = 0.0
     pmax = 0.0
-    for j in range(n):
-        H = max(H, abs(x[j]))
-        if has_prev:
+    if has_prev:
+        for j in range(n):
+            H = max(H, abs(x[j]))
             U = max(U, abs(x[j] - p[j]))
             pmax = max(pmax, abs(p[j]))
+    else:
+        for j in range(n):
+            H = max(H, abs(x[j]))
     V = H + w * U
-    r6 = out[5:11]
-    for i in range(6):
-        r6[i] = -b[i]
-    for j in range(n):
-        xj = x[j]
-        for i in range(6):
-            r6[i] += Jt[j, i] * xj
     res = 0.0
     d = 0.0
     for i in range(6):
-        res = max(res, abs(r6[i]))
+        row = J[i]
+        acc = 0.0
+        for j in range(n):
+            acc += row[j] * x[j]
+        res = max(res, abs(acc - b[i]))
         d += y[i] * b[i]
+    # r_j = -a_j^T y + sum of the leg's positive multipliers times their signs; the charge
+    # is the least of r_j tau_j over the box of an optimum (tau_j = x_j on a fixed leg)
     rh = c_h
     ru = c_u
     charge = 0.0
+    m0 = mu[0]
     for j in range(n):
-        g = 0.0
-        for i in range(6):
-            g += Jt[j, i] * y[i]
-        r = -g
-        if not fixed[j]:
-            for k in range(wcnt[j]):
-                m = mu[j, k]
-                if m > 0.0:
-                    s, ch, cu, e = coef(wl[j, k], p[j], lo[j], hi[j])
-                    r += m * s
-                    rh += m * ch
-                    ru += m * cu
-                    d -= m * e
-            a = max(-V, lo[j])
-            z = min(V, hi[j])
-        else:
-            a = x[j]
-            z = x[j]
-        charge += min(r * a, r * z)
+        pos = m0[j] > 0.0 and wcnt[j] == 1
+        ms = m0[j] * sg[j] if pos else 0.0
+        r = ms - g[j]
+        rh -= ms * xh[j] if pos else 0.0
+        ru -= ms * xu[j] if pos else 0.0
+        d -= ms * xe[j] if pos else 0.0
+        fx = fixed[j] != 0
+        a = x[j] if fx else max(-V, lo[j])
+        z = x[j] if fx else min(V, hi[j])
+        rc = min(r * a, r * z)
+        charge += 0.0 if wcnt[j] > 1 else rc
+    for j in range(n):
+        if wcnt[j] <= 1 or fixed[j]:
+            continue
+        r = -g[j]
+        for k in range(wcnt[j]):
+            m = mu[k, j]
+            if m > 0.0:
+                s, ch, cu, e = coef(wl[j, k], p[j], lo[j], hi[j])
+                r += m * s
+                rh += m * ch
+                ru += m * cu
+                d -= m * e
+        charge += min(r * max(-V, lo[j]), r * min(V, hi[j]))
     if gw[0] and mug[0] > 0.0:
         rh -= mug[0]
         d -= mug[0] * eg[0]

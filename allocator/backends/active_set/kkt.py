@@ -35,8 +35,14 @@ in ``W``, becomes a row in ``(h, u)`` alone. What is left is square when ``W`` i
 with ``a_F`` the columns of the free legs and at most two ``(h, u)`` rows (more would be
 linearly dependent), so ``M`` has order 6, 7 or 8. Its primal solve gives every force; its
 transposed solve gives the dynamics multipliers ``y`` and, from them, the multiplier of every
-constraint in ``W`` in one pass over the legs. Every function takes ``Jt`` = ``J`` transposed,
-(n, 6), so that a leg's column is contiguous.
+constraint in ``W`` in one pass over the legs.
+
+Every function takes ``J`` as given, (6, n), and works leg by leg on contiguous rows, so that
+each pass over the legs is a vector loop. :func:`assemble` also writes the primary constraint
+of every leg as coefficients of its force, :math:`\tau_j = x_e + x_h h + x_u u`
+(``xe``, ``xh``, ``xu``: ``s e``, ``-s c_h``, ``-s c_u``; a fixed leg ``x_e = l_j``, a free one
+zeros) with its sign ``sg`` (0 when not tied), and ``rb = sum_j x_{e,j} a_j``: the point and the
+multipliers then take one pass over the legs each, and a direction none over ``J``.
 """
 
 from __future__ import annotations
@@ -57,17 +63,18 @@ _SINGULAR = 1e-13  # smallest pivot of M relative to its largest entry
 @njit
 def coef(t, p, lo, hi):
     """``(s, c_h, c_u, e)`` of constraint type ``t`` of a leg (module table)."""
-    if t == 0:
-        return 1.0, -1.0, 0.0, 0.0
-    if t == 1:
-        return -1.0, -1.0, 0.0, 0.0
-    if t == 2:
-        return 1.0, 0.0, -1.0, p
-    if t == 3:
-        return -1.0, 0.0, -1.0, -p
-    if t == 4:
-        return 1.0, 0.0, 0.0, hi
-    return -1.0, 0.0, 0.0, -lo
+    s = 1.0 - 2.0 * (t & 1)
+    ch = -1.0 if t < 2 else 0.0
+    cu = -1.0 if (t == 2 or t == 3) else 0.0
+    if t < 2:
+        e = 0.0
+    elif t < 4:
+        e = s * p
+    elif t == 4:
+        e = hi
+    else:
+        e = -lo
+    return s, ch, cu, e
 
 
 @njit
@@ -84,39 +91,37 @@ def exists(t, has_prev, lo, hi):
 
 
 @njit
-def assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU):
+def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu, sg, rb):
     """Build and factor ``M`` for the working set; return ``(nF, nE, ok)``.
 
     ``free``: (8,) the free legs found; ``erow``: (2, 3) of each ``(h, u)`` row its owner
     (``3 j + k`` for the ``k``-th constraint of leg ``j``, ``-1 - g`` for global ``g``), and its
-    ``e_h``, ``e_u`` as floats in columns 1, 2; ``gHU``: (6, 2) the columns ``g_H``, ``g_U``.
-    ``ok`` is false when ``W`` is not a vertex (wrong count, or ``M`` singular).
+    ``e_h``, ``e_u`` as floats in columns 1, 2; ``xe``, ``xh``, ``xu``, ``sg`` (n,) and ``rb``
+    (6,): the legs' primary constraints (module docstring). ``ok`` is false when ``W`` is not a
+    vertex (wrong count, or ``M`` singular).
     """
-    n = Jt.shape[0]
+    n = J.shape[1]
     nF = 0
     nE = 0
-    for i in range(6):
-        gHU[i, 0] = 0.0
-        gHU[i, 1] = 0.0
     for j in range(n):
-        if fixed[j]:
-            continue
         c = wcnt[j]
-        if c == 0:
+        if fixed[j] or c == 0:
+            xe[j] = lo[j] if fixed[j] else 0.0
+            xh[j] = 0.0
+            xu[j] = 0.0
+            sg[j] = 0.0
+            if fixed[j]:
+                continue
             if nF >= 6 + MAXE - 2:
                 return nF + 1, nE, False
             free[nF] = j
             nF += 1
             continue
-        s1, h1, u1, _ = coef(wl[j, 0], p[j], lo[j], hi[j])
-        if h1 != 0.0:
-            f = -s1 * h1
-            for i in range(6):
-                gHU[i, 0] += f * Jt[j, i]
-        if u1 != 0.0:
-            f = -s1 * u1
-            for i in range(6):
-                gHU[i, 1] += f * Jt[j, i]
+        s1, h1, u1, e1 = coef(wl[j, 0], p[j], lo[j], hi[j])
+        sg[j] = s1
+        xe[j] = s1 * e1
+        xh[j] = -s1 * h1
+        xu[j] = -s1 * u1
         for k in range(1, c):
             if nE >= MAXE:
                 return nF, nE + 1, False
@@ -139,12 +144,21 @@ def assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU):
     for r in range(m):
         for c in range(m):
             M[r, c] = 0.0
-    for c in range(nF):
-        for i in range(6):
-            M[i, c] = Jt[free[c], i]
     for i in range(6):
-        M[i, nF] = gHU[i, 0]
-        M[i, nF + 1] = gHU[i, 1]
+        row = J[i]
+        aH = 0.0
+        aU = 0.0
+        aE = 0.0
+        for j in range(n):
+            a = row[j]
+            aH += xh[j] * a
+            aU += xu[j] * a
+            aE += xe[j] * a
+        M[i, nF] = aH
+        M[i, nF + 1] = aU
+        rb[i] = aE
+        for c in range(nF):
+            M[i, c] = row[free[c]]
     for r in range(nE):
         M[6 + r, nF] = erow[r, 1]
         M[6 + r, nF + 1] = erow[r, 2]
@@ -225,34 +239,25 @@ def _solve_t(LU, piv, m, v):
 
 
 @njit
-def primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, jd, kd, eg):
+def primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v, x, jd,
+           kd, eg):
     """Solve for the point of ``W`` (``jd < -2``), or for the direction that keeps every other
     constraint of ``W`` active and opens constraint ``(jd, kd)`` at unit rate (``jd = -1 - g``:
     global ``g``). Writes the forces (or their rates) in ``x[:n]`` and returns ``(h, u)``.
 
-    Fixed legs keep ``x[j]`` as set by the caller in the point, and 0 in a direction.
-    ``eg`` (2,): the right-hand sides of the global constraints ``-h <= eg[0]``,
-    ``-u <= eg[1]`` (minus the fixed legs' peak force and mutation)."""
-    n = Jt.shape[0]
+    Fixed legs get their force ``xe`` in the point, and 0 in a direction. ``eg`` (2,): the
+    right-hand sides of the global constraints ``-h <= eg[0]``, ``-u <= eg[1]`` (minus the
+    fixed legs' peak force and mutation). A direction makes no pass over ``J``."""
+    n = J.shape[1]
     direction = jd > -3
     m = 6 + nE
+    # the leg whose primary constraint opens: e_1 = -1, so its force moves by -s_1
+    open1 = direction and jd >= 0 and kd == 0
     for i in range(6):
-        v[i] = 0.0 if direction else b[i]
-    for j in range(n):
-        if fixed[j]:
-            if not direction:
-                for i in range(6):
-                    v[i] -= Jt[j, i] * x[j]
-            continue
-        if wcnt[j] == 0:
-            continue
-        s1, _, _, e1 = coef(wl[j, 0], p[j], lo[j], hi[j])
-        if direction:
-            e1 = -1.0 if (j == jd and kd == 0) else 0.0
-        if e1 != 0.0:
-            f = s1 * e1
-            for i in range(6):
-                v[i] -= f * Jt[j, i]
+        v[i] = 0.0 if direction else b[i] - rb[i]
+    if open1:
+        for i in range(6):
+            v[i] += sg[jd] * J[i, jd]
     for r in range(nE):
         own = int(erow[r, 0])
         if own < 0:
@@ -272,42 +277,40 @@ def primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x,
     _solve(LU, piv, m, v)
     h = v[nF]
     u = v[nF + 1]
+    if direction:
+        for j in range(n):
+            x[j] = xh[j] * h + xu[j] * u
+        if open1:
+            x[jd] -= sg[jd]
+    else:
+        for j in range(n):
+            x[j] = xe[j] + xh[j] * h + xu[j] * u
     for c in range(nF):
         x[free[c]] = v[c]
-    for j in range(n):
-        if fixed[j]:
-            if direction:
-                x[j] = 0.0
-            continue
-        if wcnt[j] == 0:
-            continue
-        s1, h1, u1, e1 = coef(wl[j, 0], p[j], lo[j], hi[j])
-        if direction:
-            e1 = -1.0 if (j == jd and kd == 0) else 0.0
-        x[j] = s1 * (e1 - h1 * h - u1 * u)
     return h, u
 
 
 @njit
-def dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, ch, cu, jq,
-         y, mu, mug):
+def dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ct, ch, cu, jq,
+         y, mu, mug, g):
     r"""Multipliers of ``W`` for the cost ``c~`` with ``c~_h = ch``, ``c~_u = cu`` and force
-    components ``ct`` ((n,), or, with ``jq >= 0``, the single entry ``ct[0]`` at leg ``jq``):
-    ``c~ = J^T y - sum_W mu_i n_i``. Writes ``y`` (6,), ``mu`` (n, 3) per leg in the order of
-    ``wl``, ``mug`` (2,) for the global constraints (0 where not in ``W``).
+    components ``ct`` ((n,); with ``jq >= 0`` the single entry ``ct[0]`` at leg ``jq``, none
+    when ``jq = n``; with ``jq = -2`` none at all): ``c~ = J^T y - sum_W mu_i n_i``. Writes
+    ``y`` (6,), ``mu`` (3, n) per leg in the order of ``wl``, ``mug`` (2,) for the global
+    constraints (0 where not in ``W``), and ``g = J^T y`` (n,).
     """
-    n = Jt.shape[0]
+    n = J.shape[1]
     m = 6 + nE
     rh = ch
     ru = cu
-    for j in range(n):
-        if fixed[j] or wcnt[j] == 0:
-            continue
-        cj = _ct(ct, jq, j)
-        if cj != 0.0:
-            s1, h1, u1, _ = coef(wl[j, 0], p[j], lo[j], hi[j])
-            rh -= s1 * h1 * cj
-            ru -= s1 * u1 * cj
+    if jq == -1:
+        for j in range(n):
+            cj = ct[j]
+            rh += xh[j] * cj
+            ru += xu[j] * cj
+    elif 0 <= jq < n:
+        rh += xh[jq] * ct[0]
+        ru += xu[jq] * ct[0]
     for c in range(nF):
         v[c] = _ct(ct, jq, free[c])
     v[nF] = rh
@@ -315,35 +318,54 @@ def dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, ch,
     _solve_t(LU, piv, m, v)
     for i in range(6):
         y[i] = v[i]
+    y0, y1, y2, y3, y4, y5 = v[0], v[1], v[2], v[3], v[4], v[5]
+    J0, J1, J2, J3, J4, J5 = J[0], J[1], J[2], J[3], J[4], J[5]
+    m0 = mu[0]
+    if jq == -1:
+        for j in range(n):
+            gj = y0 * J0[j] + y1 * J1[j] + y2 * J2[j] + y3 * J3[j] + y4 * J4[j] + y5 * J5[j]
+            g[j] = gj
+            m0[j] = sg[j] * (gj - ct[j])
+    else:
+        for j in range(n):
+            gj = y0 * J0[j] + y1 * J1[j] + y2 * J2[j] + y3 * J3[j] + y4 * J4[j] + y5 * J5[j]
+            g[j] = gj
+            m0[j] = sg[j] * gj
+        if 0 <= jq < n:
+            m0[jq] = sg[jq] * (g[jq] - ct[0])
     mug[0] = 0.0
     mug[1] = 0.0
+    m1 = mu[1]
+    m2 = mu[2]
     for j in range(n):
-        mu[j, 0] = 0.0
-        mu[j, 1] = 0.0
-        mu[j, 2] = 0.0
+        m1[j] = 0.0
+        m2[j] = 0.0
     for r in range(nE):
         own = int(erow[r, 0])
         if own < 0:
             mug[-1 - own] = -v[6 + r]
         else:
             j = own // 3
-            mu[j, own - 3 * j] = -v[6 + r]
-    for j in range(n):
-        if fixed[j] or wcnt[j] == 0:
+            mu[own - 3 * j, j] = -v[6 + r]
+    # a leg with further constraints in W: its primary multiplier net of theirs
+    for r in range(nE):
+        own = int(erow[r, 0])
+        if own < 0:
             continue
-        g = 0.0
-        for i in range(6):
-            g += Jt[j, i] * y[i]
-        g -= _ct(ct, jq, j)
+        j = own // 3
+        if own - 3 * j != 1:
+            continue  # the leg's second row: done with its first
+        gj = g[j] - _ct(ct, jq, j)
         for k in range(1, wcnt[j]):
             sk, _, _, _ = coef(wl[j, k], p[j], lo[j], hi[j])
-            g -= mu[j, k] * sk
-        s1, _, _, _ = coef(wl[j, 0], p[j], lo[j], hi[j])
-        mu[j, 0] = s1 * g
+            gj -= mu[k, j] * sk
+        m0[j] = sg[j] * gj
 
 
 @njit
 def _ct(ct, jq, j):
-    if jq >= 0:
-        return ct[0] if j == jq else 0.0
-    return ct[j]
+    if jq == -1:
+        return ct[j]
+    if jq == -2:
+        return 0.0
+    return ct[0] if j == jq else 0.0

@@ -7,7 +7,7 @@ import numpy as np
 
 from ._compiled import njit
 from .certify import certify
-from .simplex import OPTIMAL, _least_norm, iviews, solve, views
+from .simplex import OPTIMAL, chol_solve, gram, iviews, solve, views
 
 __all__ = ["allocate_sample", "allocate_batch", "NOT_CERTIFIED", "NOT_FINITE", "STATS"]
 
@@ -26,41 +26,45 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
                     ibuf, sbuf, out_x, out_y, stats):
     """Allocate one sample in [N]; return its status (``OPTIMAL`` when certified).
 
-    ``lo``, ``hi``, ``K``: (n,) force bounds and mutation bound [N] (``inf`` where none);
-    ``prev``: previous forces [N] (read when ``has_prev``). The sample's LP is scaled by the
-    larger of its least-norm peak force and the previous peak force (``scale0`` when both
-    vanish). ``out_x`` (n,) [N], ``out_y`` (6,) dynamics multipliers (scaled units), ``stats``
-    (8,) as :data:`STATS`.
+    ``J`` (6, n), ``b`` (6,); ``lo``, ``hi``, ``K``: (n,) force bounds and mutation bound [N]
+    (``inf`` where none); ``prev``: previous forces [N] (read when ``has_prev``). The sample's
+    LP is scaled by the larger of its least-norm peak force and the previous peak force
+    (``scale0`` when both vanish). ``out_x`` (n,) [N], ``out_y`` (6,) dynamics multipliers
+    (scaled units), ``stats`` (8,) as :data:`STATS`.
     """
     n = J.shape[1]
     bs = sbuf[:6]
     los = sbuf[6 : 6 + n]
     his = sbuf[6 + n : 6 + 2 * n]
     ps = sbuf[6 + 2 * n : 6 + 3 * n]
-    cert = sbuf[6 + 3 * n : 18 + 3 * n]
-    work = sbuf[18 + 3 * n : 66 + 3 * n]
-    Jt = sbuf[66 + 3 * n : 66 + 9 * n].reshape((n, 6))
-    tau = sbuf[66 + 9 * n : 66 + 10 * n]
+    cert = sbuf[6 + 3 * n : 12 + 3 * n]
+    G = sbuf[12 + 3 * n : 48 + 3 * n].reshape((6, 6))
+    z = sbuf[48 + 3 * n : 54 + 3 * n]
     for k in range(8):
         stats[k] = np.nan
     finite = True
     for i in range(6):
         finite &= np.isfinite(b[i])
-        for j in range(n):
-            finite &= np.isfinite(J[i, j])
+    # J J^T over every leg: its diagonal is finite when every entry of J is (a non-finite
+    # diagonal from huge finite entries is told apart by the scan)
+    gram(J, ibuf, False, G)
+    for i in range(6):
+        finite &= np.isfinite(G[i, i])
     if not finite:
-        stats[7] = NOT_FINITE
-        return NOT_FINITE
-    for j in range(n):
         for i in range(6):
-            Jt[j, i] = J[i, j]
+            finite &= np.isfinite(b[i])
+            for j in range(n):
+                finite &= np.isfinite(J[i, j])
+        if not finite:
+            stats[7] = NOT_FINITE
+            return NOT_FINITE
     sc = -1.0
-    nofix = iviews(ibuf, n)[3]  # cleared: the scale counts every leg; solve() sets them again
-    for j in range(n):
-        nofix[j] = 0
-    if _least_norm(Jt, b, nofix, work, tau):
+    if chol_solve(G, b, z):  # the least-norm forces J^T z: their peak
+        z0, z1, z2, z3, z4, z5 = z[0], z[1], z[2], z[3], z[4], z[5]
+        J0, J1, J2, J3, J4, J5 = J[0], J[1], J[2], J[3], J[4], J[5]
         for j in range(n):
-            sc = max(sc, abs(tau[j]))
+            sc = max(sc, abs(z0 * J0[j] + z1 * J1[j] + z2 * J2[j] + z3 * J3[j] + z4 * J4[j]
+                             + z5 * J5[j]))
     if has_prev:
         for j in range(n):
             sc = max(sc, abs(prev[j]))
@@ -70,31 +74,49 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
     for i in range(6):
         bs[i] = b[i] / sc
         bmax = max(bmax, abs(bs[i]))
-    for j in range(n):
-        lj = lo[j] / sc
-        hj = hi[j] / sc
+    # by the reciprocal where it is a normal number (a product, not a quotient, per leg)
+    inv = 1.0 / sc
+    if 1e-300 < sc < 1e300:
         if has_prev:
-            ps[j] = prev[j] / sc
-            kj = K[j] / sc
-            lj = max(lj, ps[j] - kj)
-            hj = min(hj, ps[j] + kj)
+            for j in range(n):
+                pj = prev[j] * inv
+                kj = K[j] * inv
+                ps[j] = pj
+                los[j] = max(lo[j] * inv, pj - kj)
+                his[j] = min(hi[j] * inv, pj + kj)
         else:
-            ps[j] = 0.0
-        los[j] = lj
-        his[j] = hj
+            for j in range(n):
+                ps[j] = 0.0
+                los[j] = lo[j] * inv
+                his[j] = hi[j] * inv
+    else:
+        for j in range(n):
+            lj = lo[j] / sc
+            hj = hi[j] / sc
+            if has_prev:
+                ps[j] = prev[j] / sc
+                kj = K[j] / sc
+                lj = max(lj, ps[j] - kj)
+                hj = min(hj, ps[j] + kj)
+            else:
+                ps[j] = 0.0
+            los[j] = lj
+            his[j] = hj
     rows = has_prev and w > 0.0  # the mutation rows (with w = 0 they never bind)
     last = ibuf[ibuf.shape[0] - 1]  # whether the working set held has mutation rows
     cold = cold or last != (1 if rows else 0)
     ibuf[ibuf.shape[0] - 1] = 1 if rows else 0
-    status, it = solve(Jt, bs, los, his, ps, rows, 1.0 / (1.0 + w), w / (1.0 + w), cold,
+    status, it = solve(J, bs, los, his, ps, rows, 1.0 / (1.0 + w), w / (1.0 + w), cold,
                        max_iter, _WARM_ITER, _TOL_P, _TOL_D, fbuf, ibuf)
     stats[6] = it
     if status != OPTIMAL:
         stats[7] = status
         return status
-    x, _, _, mu, _, y, _, _, _, _, _, _, mug, _, _, eg, _ = views(fbuf, n)
+    (x, _, _, mu, _, y, _, _, _, _, _, mug, _, _, _, eg, xe, xh, xu, sg, g, _,
+     _) = views(fbuf, n)
     wcnt, wl, gw, fixed, _, _ = iviews(ibuf, n)
-    certify(Jt, bs, los, his, ps, has_prev, rows, w, x, y, mu, mug, wcnt, wl, gw, fixed, eg, cert)
+    certify(J, bs, los, his, ps, has_prev, rows, w, x, y, g, mu, mug, wcnt, wl, gw, fixed, eg,
+            xe, xh, xu, sg, cert)
     V = cert[2]
     gap = (V - cert[3]) / max(V, 1.0 / sc)
     stats[0] = cert[0] * sc
@@ -135,4 +157,4 @@ def allocate_batch(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, co
 
 def sample_workspace(n: int) -> int:
     """Length of the scaled-data workspace ``sbuf`` for ``n`` legs."""
-    return 10 * n + 80
+    return 3 * n + 64

@@ -2,7 +2,7 @@ r"""One sample's LP by a primal--dual active-set (simplex) method on the reduced
 
 The iterate is a vertex: a working set ``W`` of ``n - 4`` active constraints (:mod:`.kkt`).
 Each iteration assembles and factors the reduced system (order 6 to 8), solves it for the
-point and for the multipliers, and makes one pass over the legs; its cost is O(n).
+point and for the multipliers, and makes a few passes over the legs; its cost is O(n).
 
 * **Warm start.** ``W`` is the previous sample's (constraints the new sample lacks dropped).
   If its point and multipliers are both feasible the sample is solved with no pivot.
@@ -40,6 +40,7 @@ TOO_FEW_LEGS = 5
 
 _BLAND_AFTER = 8  # consecutive degenerate steps before least-index choice
 _PIVOT = 1e-11  # smallest rate that counts in a ratio test
+_ZERO_COST = -2  # dual(): the force components of the cost are all zero
 
 
 @njit
@@ -75,23 +76,29 @@ def _add(wcnt, wl, gw, j, t):
 
 
 @njit
-def _least_norm(Jt, b, fixed, work, out):
-    """``out = J^T (J J^T)^-1 b`` over the legs that are not fixed (6 x 6 Cholesky factor);
-    false if ``J J^T`` is singular."""
-    n = Jt.shape[0]
-    G = work[:36].reshape((6, 6))
-    z = work[36:42]
-    big = 0.0
+def gram(J, fixed, masked, G):
+    """The lower triangle of ``J J^T`` into ``G`` (6, 6), over every leg or (``masked``) over
+    the legs that are not fixed."""
+    n = J.shape[1]
     for r in range(6):
+        a = J[r]
         for c in range(r + 1):
-            G[r, c] = 0.0
-    for j in range(n):
-        if fixed[j]:
-            continue
-        for r in range(6):
-            a = Jt[j, r]
-            for c in range(r + 1):
-                G[r, c] += a * Jt[j, c]
+            q = J[c]
+            acc = 0.0
+            if masked:
+                for j in range(n):
+                    acc += 0.0 if fixed[j] else a[j] * q[j]
+            else:
+                for j in range(n):
+                    acc += a[j] * q[j]
+            G[r, c] = acc
+
+
+@njit
+def chol_solve(G, b, z):
+    """``z = G^-1 b`` by the Cholesky factor of ``G`` (lower triangle, overwritten); false if
+    ``G`` is singular."""
+    big = 0.0
     for r in range(6):
         big = max(big, G[r, r])
     for c in range(6):
@@ -117,17 +124,29 @@ def _least_norm(Jt, b, fixed, work, out):
         for k in range(r + 1, 6):
             acc -= G[k, r] * z[k]
         z[r] = acc / G[r, r]
-    for j in range(n):
-        acc = 0.0
-        if not fixed[j]:
-            for i in range(6):
-                acc += Jt[j, i] * z[i]
-        out[j] = acc
     return True
 
 
 @njit
-def _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
+def _least_norm(J, b, fixed, work, out):
+    """``out = J^T (J J^T)^-1 b`` over the legs that are not fixed (6 x 6 Cholesky factor);
+    false if ``J J^T`` is singular."""
+    n = J.shape[1]
+    G = work[:36].reshape((6, 6))
+    z = work[36:42]
+    gram(J, fixed, True, G)
+    if not chol_solve(G, b, z):
+        return False
+    for j in range(n):
+        acc = 0.0
+        for i in range(6):
+            acc += J[i, j] * z[i]
+        out[j] = 0.0 if fixed[j] else acc
+    return True
+
+
+@njit
+def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
     """A crash vertex from the least-norm forces ``tau0`` (after previous forces ``p``: the
     least-norm change, ``tau0 = p + J^+ (b - J p)``): every leg tied in the direction of its
     least-norm force (at a first sample ``tau = +-h`` with ``u = u_0`` held) or change
@@ -135,14 +154,14 @@ def _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
     among the smallest least-norm forces (changes) for columns independent of the tied legs'
     sum. ``tau0`` enters with the fixed legs' forces. False when no such columns exist (``J``
     of rank below 6)."""
-    n = Jt.shape[0]
+    n = J.shape[1]
     r = work[42:48]
     for i in range(6):
         r[i] = b[i]
         for j in range(n):
             if fixed[j] or has_prev:
-                r[i] -= Jt[j, i] * (tau0[j] if fixed[j] else p[j])
-    if not _least_norm(Jt, r, fixed, work, tau0):
+                r[i] -= J[i, j] * (tau0[j] if fixed[j] else p[j])
+    if not _least_norm(J, r, fixed, work, tau0):
         return False
     for j in range(n):
         if has_prev and not fixed[j]:
@@ -162,7 +181,7 @@ def _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
         wl[j, 0] = (2 if up else 3) if has_prev else (0 if up else 1)
         sg = 1.0 if up else -1.0
         for i in range(6):
-            g[i] += sg * Jt[j, i]
+            g[i] += sg * J[i, j]
         scale = max(scale, abs(tau0[j]))
     gw[0] = 1 if has_prev else 0
     gw[1] = 0 if has_prev else 1
@@ -174,8 +193,8 @@ def _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
     big = 0.0
     for j in range(n):
         for i in range(6):
-            R[i, j] = Jt[j, i]
-            big = max(big, abs(Jt[j, i]))
+            R[i, j] = J[i, j]
+            big = max(big, abs(J[i, j]))
     if gn > 1e-10 * big:
         for i in range(6):
             g[i] /= gn
@@ -197,7 +216,7 @@ def _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
             # independent enough (relative to the leg's own column), then the smallest force
             a = 0.0
             for i in range(6):
-                a += Jt[j, i] * Jt[j, i]
+                a += J[i, j] * J[i, j]
             if s <= 1e-6 * a or s <= (1e-10 * big) ** 2:
                 continue
             score = abs(tau0[j] - (p[j] if has_prev else 0.0)) / np.sqrt(s / a)
@@ -225,9 +244,34 @@ def _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
 
 
 @njit
+def _any_violation(x, h, u, p, lo, hi, fixed, has_prev, gw, eg, tol):
+    """Whether any constraint, in ``W`` or not, is violated by more than ``tol`` (one vector
+    pass; the constraints of ``W`` hold at the point up to rounding)."""
+    n = x.shape[0]
+    bad = False
+    if has_prev:
+        for j in range(n):
+            xj = x[j]
+            vj = ((abs(xj) - h > tol) | (abs(xj - p[j]) - u > tol) | (xj - hi[j] > tol)
+                  | (lo[j] - xj > tol))
+            bad |= vj & (fixed[j] == 0)
+    else:
+        for j in range(n):
+            xj = x[j]
+            vj = (abs(xj) - h > tol) | (xj - hi[j] > tol) | (lo[j] - xj > tol)
+            bad |= vj & (fixed[j] == 0)
+    for g in range(2):
+        if gw[g] == 0 and -(h if g == 0 else u) - eg[g] > tol:
+            bad = True
+    return bad
+
+
+@njit
 def _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland, tol):
     """The constraint outside ``W`` to enter in the dual phase: ``(j, t, violation)``;
     ``j = -1 - g`` for global ``g``; violation ``<= tol`` when the point is feasible."""
+    if not _any_violation(x, h, u, p, lo, hi, fixed, has_prev, gw, eg, tol):
+        return 0, -1, tol
     n = x.shape[0]
     bj = 0
     bt = -1
@@ -288,7 +332,19 @@ def _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland, tol
 
 
 @njit
-def solve(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p, tol_d, fbuf,
+def _dual_feasible(mu, mug, tol):
+    """Whether no multiplier of ``W`` is below ``-tol`` (one vector pass: ``mu`` and ``mug``
+    are 0 outside ``W``)."""
+    bad = (mug[0] < -tol) | (mug[1] < -tol)
+    for k in range(3):
+        m = mu[k]
+        for j in range(m.shape[0]):
+            bad |= m[j] < -tol
+    return not bad
+
+
+@njit
+def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p, tol_d, fbuf,
           ibuf):
     r"""Solve one sample (scaled data, module docstring). Returns ``(status, pivots)``.
 
@@ -298,93 +354,103 @@ def solve(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p
     ``W`` from one call to the next. A warm start that needs more than ``warm_iter`` pivots
     starts again from the crash (at most ``max_iter`` pivots). On return ``x = fbuf[:n]``
     holds the forces, ``fbuf[n]``/``fbuf[n + 1]`` ``h``/``u``, and the multipliers sit where
-    :func:`views` finds them. ``Jt``: (n, 6), ``J`` transposed.
+    :func:`views` finds them (with ``g = J^T y``). ``J``: (6, n).
     """
-    n = Jt.shape[0]
-    x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work = views(fbuf, n)
+    n = J.shape[1]
+    x = views(fbuf, n)[0]
+    eg = views(fbuf, n)[15]
     wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
     nact = 0
+    bad = False
+    eg0 = 0.0
+    eg1 = 0.0
     for j in range(n):
-        if lo[j] > hi[j]:
-            return INFEASIBLE, 0
-        fixed[j] = 1 if lo[j] == hi[j] else 0
-        if fixed[j]:
-            x[j] = lo[j]
+        lj = lo[j]
+        bad |= lj > hi[j]
+        f = lj == hi[j]
+        fixed[j] = 1 if f else 0
+        if f:
+            x[j] = lj
             wcnt[j] = 0
+            eg0 = min(eg0, -abs(lj))
+            if has_prev:
+                eg1 = min(eg1, -abs(lj - p[j]))
         else:
             nact += 1
+            if not cold:
+                k = 0
+                while k < wcnt[j]:
+                    if exists(wl[j, k], has_prev, lj, hi[j]):
+                        k += 1
+                    else:
+                        _remove(wcnt, wl, gw, j, k)
+    if bad:
+        return INFEASIBLE, 0
     if nact < 6:
         return TOO_FEW_LEGS, 0
-    eg[0] = 0.0
-    eg[1] = 0.0
-    for j in range(n):
-        if fixed[j]:
-            eg[0] = min(eg[0], -abs(x[j]))
-            if has_prev:
-                eg[1] = min(eg[1], -abs(x[j] - p[j]))
-    if not cold:
-        for j in range(n):
-            k = 0
-            while k < wcnt[j]:
-                if exists(wl[j, k], has_prev, lo[j], hi[j]):
-                    k += 1
-                else:
-                    _remove(wcnt, wl, gw, j, k)
-    st, it = _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter if cold else warm_iter,
+    eg[0] = eg0
+    eg[1] = eg1
+    st, it = _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter if cold else warm_iter,
                   tol_p, tol_d, fbuf, ibuf)
     if not cold and st != OPTIMAL and st != INFEASIBLE:
         # the previous working set is far from this sample's: start again from the crash
-        st, it2 = _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, True, max_iter, tol_p, tol_d, fbuf,
+        st, it2 = _run(J, b, lo, hi, p, has_prev, c_h, c_u, True, max_iter, tol_p, tol_d, fbuf,
                        ibuf)
         it += it2
     return st, it
 
 
 @njit
-def _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf, ibuf):
+def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf, ibuf):
     """The phases of :func:`solve` from the working set in ``ibuf`` (``cold``: from the
     crash)."""
-    n = Jt.shape[0]
-    x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work = views(fbuf, n)
+    n = J.shape[1]
+    (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, rb, eg, xe, xh, xu, sg, g, gd,
+     work) = views(fbuf, n)
     wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
-    nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+    nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh,
+                          xu, sg, rb)
     if cold or not ok:
         for j in range(n):
             dx[j] = x[j]
-        if not _cold(Jt, b, p, has_prev, fixed, wcnt, wl, gw, work, dx):
+        if not _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, dx):
             return SINGULAR, 0
-        nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+        nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe,
+                              xh, xu, sg, rb)
         if not ok:
             return SINGULAR, 0
-    for j in range(n):
-        ct[j] = 0.0
     sh = c_h
     su = c_u
-    h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3, 0, eg)
-    dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
-         y, mu, mug)
+    cq = _ZERO_COST  # ct is zero until the costs are shifted
+    h, u = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v, x,
+                  -3, 0, eg)
+    dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ct, sh, su, cq,
+         y, mu, mug, g)
     qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
-    if qt >= 0 and _min_mu(mu, mug, wcnt, gw, fixed)[2] < -tol_d:
+    if qt >= 0 and not _dual_feasible(mu, mug, tol_d):
         # both infeasible: shift the costs so that this W is dual feasible (mu_i -> |mu_i|)
+        cq = -1
+        for j in range(n):
+            ct[j] = 0.0
         for j in range(n):
             if fixed[j]:
                 continue
             for k in range(wcnt[j]):
-                if mu[j, k] < 0.0:
+                if mu[k, j] < 0.0:
                     s, ch, cu, _ = coef(wl[j, k], p[j], lo[j], hi[j])
-                    d = -2.0 * mu[j, k]
+                    d = -2.0 * mu[k, j]
                     ct[j] -= d * s
                     sh -= d * ch
                     su -= d * cu
-        for g in range(2):
-            if gw[g] and mug[g] < 0.0:
-                d = -2.0 * mug[g]
-                if g == 0:
+        for gg in range(2):
+            if gw[gg] and mug[gg] < 0.0:
+                d = -2.0 * mug[gg]
+                if gg == 0:
                     sh += d
                 else:
                     su += d
-        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, sh, su, -1,
-             y, mu, mug)
+        dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ct, sh, su, cq,
+             y, mu, mug, g)
     it = 0
     deg = 0
     # ---------------------------------------------------------------- dual phase
@@ -403,42 +469,41 @@ def _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbu
             ch = -1.0 if qj == -1 else 0.0
             cu = -1.0 if qj == -2 else 0.0
             ctq[0] = 0.0
-        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ctq, ch, cu,
-             qj if qj >= 0 else n, dy, dmu, dmug)
+        dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ctq, ch, cu,
+             qj if qj >= 0 else n, dy, dmu, dmug, gd)
         lj, lk, step = _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland)
         if lk < 0:
             return INFEASIBLE, it
         deg = deg + 1 if step <= 1e-14 else 0
-        ok, nF, nE, h, u = _swap(Jt, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
-                                 gHU, v, x, eg, ct, sh, su, y, mu, mug, lj, lk, qj, qt)
+        ok, nF, nE, h, u = _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
+                                 xe, xh, xu, sg, rb, v, x, eg, ct, sh, su, cq, y, mu, mug, g,
+                                 lj, lk, qj, qt)
         if not ok:
             return SINGULAR, it
         qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
     # ---------------------------------------------------------------- primal phase
-    if sh != c_h or su != c_u:
-        for j in range(n):
-            ct[j] = 0.0
-        dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, c_h, c_u, -1,
-             y, mu, mug)
+    if cq != _ZERO_COST:
+        cq = _ZERO_COST
+        dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ct, c_h, c_u,
+             cq, y, mu, mug, g)
     deg = 0
-    while True:
+    while not _dual_feasible(mu, mug, tol_d):
         bland = deg >= _BLAND_AFTER
         oj, ok_, mmin = _min_mu(mu, mug, wcnt, gw, fixed, bland, tol_d)
-        if mmin >= -tol_d:
-            break
         if it >= max_iter:
             return ITERATION_LIMIT, it
         it += 1
         # open constraint (oj, ok_): every other constraint of W stays active
-        dh, du = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, dx,
-                        oj, ok_, eg)
+        dh, du = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v,
+                        dx, oj, ok_, eg)
         ej, et, step = _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl,
                                      gw, eg, bland)
         if et < 0:
             return UNBOUNDED, it
         deg = deg + 1 if step <= 1e-14 else 0
-        ok, nF, nE, h, u = _swap(Jt, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
-                                 gHU, v, x, eg, ct, c_h, c_u, y, mu, mug, oj, ok_, ej, et)
+        ok, nF, nE, h, u = _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
+                                 xe, xh, xu, sg, rb, v, x, eg, ct, c_h, c_u, cq, y, mu, mug, g,
+                                 oj, ok_, ej, et)
         if not ok:
             return SINGULAR, it
     fbuf[n] = h
@@ -447,22 +512,23 @@ def _run(Jt, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbu
 
 
 @njit
-def _swap(Jt, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU, v, x, eg, ct, ch,
-          cu, y, mu, mug, oj, ok_, ej, et):
+def _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu, sg, rb, v,
+          x, eg, ct, ch, cu, cq, y, mu, mug, g, oj, ok_, ej, et):
     """One pivot of either phase: constraint ``ok_`` of leg ``oj`` leaves ``W``, type ``et`` of
     leg ``ej`` enters (``j < 0``: global ``-1 - j``); then ``M`` is factored again and the point
-    and the multipliers (for the costs ``ct, ch, cu``) solved. Returns
-    ``(ok, nF, nE, h, u)``; ``ok`` false when the new ``W`` is not a vertex."""
+    and the multipliers (for the costs ``ct, ch, cu``; ``cq`` as ``jq`` of :func:`dual`)
+    solved. Returns ``(ok, nF, nE, h, u)``; ``ok`` false when the new ``W`` is not a vertex."""
     _remove(wcnt, wl, gw, oj, ok_)
     if not _add(wcnt, wl, gw, ej, et):
         return False, 0, 0, 0.0, 0.0
-    nF, nE, ok = assemble(Jt, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, gHU)
+    nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu,
+                          sg, rb)
     if not ok:
         return False, nF, nE, 0.0, 0.0
-    h, u = primal(Jt, b, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, x, -3, 0,
-                  eg)
-    dual(Jt, p, lo, hi, fixed, wcnt, wl, nF, nE, free, erow, LU, piv, v, ct, ch, cu, -1, y, mu,
-         mug)
+    h, u = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v, x,
+                  -3, 0, eg)
+    dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ct, ch, cu, cq, y,
+         mu, mug, g)
     return True, nF, nE, h, u
 
 
@@ -486,8 +552,8 @@ def _min_mu(mu, mug, wcnt, gw, fixed, bland=False, tol=0.0):
         if fixed[j]:
             continue
         for k in range(wcnt[j]):
-            if mu[j, k] < bm:
-                bm = mu[j, k]
+            if mu[k, j] < bm:
+                bm = mu[k, j]
                 bj = j
                 bk = k
                 if bland and bm < -tol:
@@ -515,9 +581,9 @@ def _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland):
         if fixed[j]:
             continue
         for k in range(wcnt[j]):
-            r = dmu[j, k]
+            r = dmu[k, j]
             if r < -_PIVOT:
-                s = max(mu[j, k], 0.0) / -r
+                s = max(mu[k, j], 0.0) / -r
                 if _better(s, -r, bs, br, bland):
                     bs = s
                     br = -r
@@ -578,35 +644,51 @@ def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw,
 
 def workspace_sizes(n: int) -> tuple[int, int]:
     """Lengths of the float and integer workspaces of :func:`solve` for ``n`` legs."""
-    return 9 * n + 6 * n + 320, 6 * n + 32
+    return 23 * n + 320, 6 * n + 32
 
 
 @njit
 def views(fbuf, n):
-    """Named views of the float workspace."""
+    """Named views of the float workspace: ``x``, ``dx``, ``ct``, ``mu``, ``dmu`` ((3, n)),
+    ``y``, ``dy``, ``v``, ``M``, ``LU``, ``erow``, ``mug``, ``dmug``, ``ctq``, ``rb``, ``eg``,
+    the primary constraints ``xe``, ``xh``, ``xu``, ``sg``, ``g = J^T y``, ``gd = J^T dy``, and
+    the crash's ``work``."""
     o = n + 2
     x = fbuf[:n]
     dx = fbuf[o : o + n]
     o += n
     ct = fbuf[o : o + n]
     o += n
-    mu = fbuf[o : o + 3 * n].reshape((n, 3))
+    mu = fbuf[o : o + 3 * n].reshape((3, n))
     o += 3 * n
-    dmu = fbuf[o : o + 3 * n].reshape((n, 3))
+    dmu = fbuf[o : o + 3 * n].reshape((3, n))
     o += 3 * n
+    xe = fbuf[o : o + n]
+    o += n
+    xh = fbuf[o : o + n]
+    o += n
+    xu = fbuf[o : o + n]
+    o += n
+    sg = fbuf[o : o + n]
+    o += n
+    g = fbuf[o : o + n]
+    o += n
+    gd = fbuf[o : o + n]
+    o += n
     y = fbuf[o : o + 6]
     dy = fbuf[o + 6 : o + 12]
     v = fbuf[o + 12 : o + 20]
     M = fbuf[o + 20 : o + 84].reshape((8, 8))
     LU = fbuf[o + 84 : o + 148].reshape((8, 8))
-    gHU = fbuf[o + 148 : o + 160].reshape((6, 2))
+    rb = fbuf[o + 148 : o + 154]
     erow = fbuf[o + 160 : o + 166].reshape((2, 3))
     mug = fbuf[o + 166 : o + 168]
     dmug = fbuf[o + 168 : o + 170]
     ctq = fbuf[o + 170 : o + 171]
     eg = fbuf[o + 172 : o + 174]
     work = fbuf[o + 176 : o + 240 + 6 * n]
-    return x, dx, ct, mu, dmu, y, dy, v, M, LU, gHU, erow, mug, dmug, ctq, eg, work
+    return (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, rb, eg, xe, xh, xu, sg,
+            g, gd, work)
 
 
 @njit
