@@ -43,6 +43,7 @@ __all__ = [
     "cosimulate",
     "open_loop",
     "predicted_growth_rate",
+    "linearisation",
     "motion_legs_of",
 ]
 
@@ -594,19 +595,14 @@ def _result(model, traj, F, legs, k, pose, pos_err, att_err, f_sim, wall, settin
 
 
 # ------------------------------------------------------------------ open loop
-def predicted_growth_rate(model, traj, forces, sample: int = 0, h: float = 1e-6) -> float:
-    """The largest growth rate [1/s] of the platform under fixed leg forces, by linearisation.
-
-    With the leg forces ``tau`` held at their values at ``sample``, the platform obeys
-    ``J(q) tau = b(q, qd, qdd)``. Linearised about the sample,
-    ``M dqdd = K dq`` with ``M = db/dqdd`` and ``K = d(J tau - b)/dq`` (central differences of
-    :func:`dynamics.inverse_dynamics`); the rate is ``sqrt`` of the largest real eigenvalue
-    of ``M^-1 K`` (0 if none is positive).
-    """
+def linearisation(model, traj, tau, sample: int = 0, h: float = 1e-6):
+    """``(M, K)`` (6, 6) of the platform under the fixed leg forces ``tau`` (n,) [N] about a
+    sample: ``M dqdd = K dq`` with ``M = db/dqdd`` and ``K = d(J tau - b)/dq`` (central
+    differences of :func:`dynamics.inverse_dynamics`; ``q`` the trajectory's coordinates)."""
     from .inverse import inverse_dynamics
     from .trajectory import Trajectory
 
-    tau = np.asarray(forces, dtype=float)[sample]
+    tau = np.asarray(tau, dtype=float)
     q0, qd0, qdd0 = traj.q[sample], traj.qd[sample], traj.qdd[sample]
     E = np.eye(6)
     qs = np.concatenate([q0 + h * E, q0 - h * E, np.repeat(q0[None], 7, axis=0)])
@@ -616,6 +612,18 @@ def predicted_growth_rate(model, traj, forces, sample: int = 0, h: float = 1e-6)
     f = np.einsum("tij,j->ti", dyn.J, tau) - dyn.b
     K = (f[:6] - f[6:12]).T / (2 * h)
     M = (dyn.b[12:18] - dyn.b[18][None]).T
+    return M, K
+
+
+def predicted_growth_rate(model, traj, forces, sample: int = 0, h: float = 1e-6) -> float:
+    """The largest growth rate [1/s] of the platform under fixed leg forces, by linearisation.
+
+    With the leg forces ``tau`` held at their values at ``sample``, the platform obeys
+    ``J(q) tau = b(q, qd, qdd)``; linearised about the sample (:func:`linearisation`),
+    ``M dqdd = K dq``, and the rate is ``sqrt`` of the largest real eigenvalue of ``M^-1 K``
+    (0 if none is positive).
+    """
+    M, K = linearisation(model, traj, np.asarray(forces, dtype=float)[sample], sample, h)
     mu = np.linalg.eigvals(np.linalg.solve(M, K))
     real = mu.real[np.abs(mu.imag) < 1e-9 * max(1.0, np.abs(mu).max())]
     return float(np.sqrt(real.max())) if real.size and real.max() > 0 else 0.0

@@ -9,7 +9,10 @@ Built from the model object, assembled at the home pose, with every mass and ine
   inertia at ``l1`` along the leg; a child ``pis{k}`` on a slide joint along the leg, frame at
   ``b_k`` at home, the piston's inertia at ``-l2``; a ``connect`` equality from the piston to
   the platform at ``b_k`` (a ball joint: a U-P-S leg, which is not over-constrained).
-* force-driven leg: a ``motor`` on its slide (``ctrl`` = leg force [N], positive extending).
+* force-driven leg: a ``motor`` on its slide (``ctrl`` = leg force [N], positive extending);
+  with actuator time constants, a first-order actuator instead (``dyntype="filter"``: the
+  force follows ``ctrl`` with ``d f / dt = (ctrl - f) / tau_k``, integrated exactly over a step
+  with ``ctrl`` held), optionally clamped to a force range.
 * motion-driven leg: its slide tied by a joint equality to a heavy driver body on a horizontal
   slide of its own, whose position and rate the simulation resets to the inverse-kinematics
   length and rate at every step, so every integrator stage sees a moving target.
@@ -79,7 +82,8 @@ class MujocoMCPM:
 def build_mujoco(model, motion_legs, *, timestep: float = 1e-3, integrator: str = "RK4",
                  time_constant: float | None = None, damping_ratio: float = 1.0,
                  impedance: float = 0.9999, driver_mass: float = 1e9,
-                 solver_tolerance: float = 1e-10, solver_iterations: int = 100) -> MujocoMCPM:
+                 solver_tolerance: float = 1e-10, solver_iterations: int = 100,
+                 actuator_time_constants=None, force_range=None) -> MujocoMCPM:
     """Compile the MuJoCo model of ``model`` with the legs ``motion_legs`` driven by motion.
 
     Parameters
@@ -99,6 +103,11 @@ def build_mujoco(model, motion_legs, *, timestep: float = 1e-3, integrator: str 
         Mass of each motion driver (its acceleration under the leg force must be negligible).
     solver_tolerance, solver_iterations
         Of MuJoCo's Newton constraint solver.
+    actuator_time_constants : (n,) [s], optional
+        First-order lag of each leg's force actuator (force order; ``0``: an ideal motor).
+        The actuator's state ``act`` is the force it delivers.
+    force_range : ((n,), (n,)) [N], optional
+        Lower and upper limits of each leg's delivered force.
     """
     import mujoco
 
@@ -165,7 +174,18 @@ def build_mujoco(model, motion_legs, *, timestep: float = 1e-3, integrator: str 
     lines += [f'    <connect body1="pis{k}" body2="platform" anchor="0 0 0"/>' for k in range(n)]
     lines += [f'    <joint joint1="p_{k}" joint2="d_{k}" polycoef="0 1 0 0 0"/>' for k in motion]
     lines += ["  </equality>", "  <actuator>"]
-    lines += [f'    <motor joint="p_{k}" gear="1" ctrllimited="false"/>' for k in force]
+    tcs = np.zeros(n) if actuator_time_constants is None else np.broadcast_to(
+        np.asarray(actuator_time_constants, dtype=float), (n,))
+    for k in force:
+        limit = "" if force_range is None else (
+            f' forcelimited="true" forcerange="{float(force_range[0][k])!r} '
+            f'{float(force_range[1][k])!r}"')
+        if tcs[k] > 0:
+            lines.append(f'    <general joint="p_{k}" gear="1" ctrllimited="false" '
+                         f'dyntype="filter" dynprm="{float(tcs[k])!r}" gaintype="fixed" '
+                         f'gainprm="1" biastype="none"{limit}/>')
+        else:
+            lines.append(f'    <motor joint="p_{k}" gear="1" ctrllimited="false"{limit}/>')
     lines += ["  </actuator>", "</mujoco>"]
     xml = "\n".join(lines)
     m = mujoco.MjModel.from_xml_string(xml)
