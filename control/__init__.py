@@ -7,7 +7,8 @@ allocation method.
   a whole-trajectory plan from :func:`allocator.allocate` as feedforward
   (:func:`make_policy`);
 * :mod:`control.compare` -- the comparison over methods and actuator conditions (ideal, lag,
-  lag with spread, a leg failure) and the spread sweep (:func:`run_comparison`).
+  lag with spread, a leg failure) and the spread sweep (:func:`run_comparison`);
+* :mod:`control.report` -- its table, data and figures (:func:`write_comparison`).
 
 The package uses :mod:`allocator` and :mod:`dynamics` (MuJoCo, imported on first use) and never
 the command line; ``docs/validation.md`` ("Closed loop") describes what it measures.
@@ -15,15 +16,19 @@ the command line; ``docs/validation.md`` ("Closed loop") describes what it measu
 
 from .compare import CONDITIONS, Comparison, ComparisonRow, failure_leg, run_comparison
 from .policies import POLICIES, StepPolicy, make_policy, tick_weights
+from .report import COMPARE_FILES, comparison_markdown, write_comparison
 
 __all__ = [
+    "COMPARE_FILES",
     "CONDITIONS",
     "POLICIES",
     "Comparison",
     "ComparisonRow",
     "StepPolicy",
+    "comparison_markdown",
     "failure_leg",
     "make_policy",
     "run_comparison",
     "tick_weights",
+    "write_comparison",
 ]

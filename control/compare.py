@@ -89,7 +89,7 @@ def failure_leg(model, traj, t_fail: float) -> int:
 def run_comparison(model, traj, layout: str, *, methods=POLICIES, conditions=CONDITIONS,
                    duration: float | None = None, actuators: Actuators | None = None,
                    controller: Controller | None = None, w: float = 500.0,
-                   max_mutation: float = 100.0, lower: float = -3000.0, upper: float = 3000.0,
+                   max_mutation: float = 100.0, lower=None, upper=None,
                    fail_leg: int | None = None, fail_time: float | None = None,
                    sweep_methods=("least_norm", "minmax", "penalty"),
                    sweep_spreads=(0.0, 0.01, 0.03, 0.1, 0.3), settings=None,
@@ -111,8 +111,10 @@ def run_comparison(model, traj, layout: str, *, methods=POLICIES, conditions=CON
     actuators : Actuators, optional
         The lag and spread of the ``lag``/``spread`` conditions (default 5 ms, +-10 %).
     controller : Controller, optional
-    w, max_mutation, lower, upper
-        The allocation's penalty and mutation bound (per trajectory sample) and force bounds.
+    w, max_mutation : float
+        The penalty and the mutation bound of the allocation, per trajectory sample.
+    lower, upper : float or (n,) [N], optional
+        The allocation's force bounds (default none).
     fail_leg, fail_time : optional
         The failure (default: halfway through the run, the most loaded leg there).
     sweep_methods, sweep_spreads
@@ -132,6 +134,9 @@ def run_comparison(model, traj, layout: str, *, methods=POLICIES, conditions=CON
     if "plan" in methods:
         dyn = inverse_dynamics(model, traj)
         prob = AllocationProblem(dyn.J, dyn.b, lower=lower, upper=upper)
+    lower = -np.inf if lower is None else lower
+    upper = np.inf if upper is None else upper
+    if "plan" in methods:
         res = allocate(prob, "penalty", w=w, horizon="trajectory", progress=False)
         plan = (traj.t, res.forces)
     dt = float(np.median(np.diff(traj.t)))
@@ -180,7 +185,7 @@ def run_comparison(model, traj, layout: str, *, methods=POLICIES, conditions=CON
            "spread": actuators.spread, "seed": actuators.seed,
            "bandwidth_hz": controller.bandwidth, "control_rate_hz": controller.rate,
            "integral": controller.integral, "w": w, "max_mutation_N": max_mutation,
-           "lower_N": lower, "upper_N": upper}
+           "lower_N": _jsonable(lower), "upper_N": _jsonable(upper)}
     fail = {"leg": leg, "label": model.leg_labels[leg], "time_s": t_fail,
             "detection_delay_s": failure.detection_delay}
     return Comparison(layout, rows, sweep, attitude, cfg, time.perf_counter() - t_start, fail)
@@ -194,3 +199,10 @@ def _run(model, traj, policy, actuators, controller, failure, duration, settings
     except DivergenceError as err:
         _log.info("closed loop %s: %s", getattr(policy, "name", "?"), err)
         return err.result
+
+
+def _jsonable(v):
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return float(a) if np.isfinite(a) else None
+    return [float(x) for x in a]

@@ -375,6 +375,12 @@ class ClosedLoopResult:
         """Mask of the ticks at or after ``t_from`` [s]."""
         return self.t >= t_from - 1e-12
 
+    def settled(self) -> np.ndarray:
+        """Mask of the ticks after the first second (:data:`SETTLE`; every tick of a
+        shorter run)."""
+        m = self.after(self.t[0] + SETTLE) if self.t.size else np.zeros(0, bool)
+        return m if m.any() else np.ones_like(self.t, bool)
+
     def summary(self, reference: ClosedLoopResult | None = None) -> dict:
         """JSON-ready figures: errors after the first second (max, RMS), mutation, null-space
         rate, latency; with a failure, its peak error and the time to return within the
@@ -384,10 +390,7 @@ class ClosedLoopResult:
                    "settings": self.settings}
         if not self.t.size:
             return s
-        t0 = self.t[0] + SETTLE
-        m = self.after(t0)
-        if not m.any():
-            m = np.ones_like(self.t, bool)
+        m = self.settled()
         pe, ae = self.position_error[m], self.attitude_error[m]
         lat = self.latency[1:] if self.latency.size > 1 else self.latency
         s.update({
@@ -428,8 +431,9 @@ run's maximum (after the first second)."""
 
 def _recovery(run: ClosedLoopResult, ref: ClosedLoopResult, t_fail: float) -> dict:
     """Time after the failure from which both errors stay within :data:`RETURN_FACTOR` times
-    the intact run's maximum after the first second (``None``: not by the end of the run)."""
-    rm = ref.after(ref.t[0] + SETTLE)
+    the intact run's maximum after the first second (``None``: not by the end of the run;
+    a run of a second or less: over all its ticks)."""
+    rm = ref.settled()
     p_lim, a_lim = ref.position_error[rm].max(), ref.attitude_error[rm].max()
     after = run.after(t_fail)
     out_of = after & ((run.position_error > RETURN_FACTOR * p_lim)

@@ -63,13 +63,15 @@ def _error_figure(result, reference=None):
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, y, ylab in ((axes[0], result.position_error * 1e6, "position error [µm]"),
                         (axes[1], result.attitude_error * 1e6, "attitude error [µrad]")):
-        ax.plot(result.t, y, lw=0.8, color="C0", label=result.policy)
+        ax.semilogy(result.t, np.maximum(y, 1e-6), lw=0.8, color="C0", label=result.policy)
         ax.set_ylabel(ylab)
         ax.grid(alpha=0.3)
     if reference is not None:
-        axes[0].plot(reference.t, reference.position_error * 1e6, lw=0.8, color="0.5",
+        axes[0].semilogy(reference.t, np.maximum(reference.position_error * 1e6, 1e-6), lw=0.8,
+                         color="0.5",
                      label="intact")
-        axes[1].plot(reference.t, reference.attitude_error * 1e6, lw=0.8, color="0.5")
+        axes[1].semilogy(reference.t, np.maximum(reference.attitude_error * 1e6, 1e-6), lw=0.8,
+                         color="0.5")
         axes[0].legend(fontsize=8)
     axes[1].set_xlabel("t [s]")
     s = result.summary(reference)

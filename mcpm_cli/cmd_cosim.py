@@ -8,7 +8,8 @@ inverse-kinematics motion; the others are driven by the forces. Writes ``cosim.c
 ``--out DIR``. Exit 1 if the simulation misses a tolerance or diverges (the files are still
 written: they are the report; a diverged run's covers the samples it reached and states the
 divergence). ``--open-loop`` drives every leg by force and reports how fast the platform
-leaves the path.
+leaves the path. ``--closed-loop`` runs every leg under force control with pose feedback and
+the allocator at every control tick (:mod:`mcpm_cli.cmd_closed_loop`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .cmd_closed_loop import add_closed_loop_arguments, check_closed_loop_options, run_closed_loop
 from .common import (
     METHOD_CHOICES,
     TIMESTEP_RANGE,
@@ -57,6 +59,7 @@ def add_parser(sub):
                    "stop once the platform drifts by --drift")
     p.add_argument("--drift", type=option_type("--drift"), default=None, metavar="M",
                    help="open-loop drift limit [m] (--open-loop; default 0.001)")
+    add_closed_loop_arguments(p)
     p.add_argument("--out", default="mcpm-cosim", metavar="DIR",
                    help="output folder, created if missing (default: ./mcpm-cosim); checked "
                    "before any work")
@@ -65,11 +68,8 @@ def add_parser(sub):
 
 def _check_options(args) -> None:
     """Raise :class:`UsageError` naming an option that does not apply."""
-    inline = [f"--{name.replace('_', '-')}" for name in _ALLOCATION_OPTIONS
-              if getattr(args, name) is not None]
-    if args.forces and inline:
-        raise UsageError(f"give either --forces FILE or allocation options, not both (got "
-                         f"{', '.join(inline)})")
+    _check_source(args)
+    check_closed_loop_options(args)  # none of them without --closed-loop
     if args.drift is not None and not args.open_loop:
         raise UsageError("--drift applies to --open-loop")
     if args.motion_module is not None and args.open_loop:
@@ -79,6 +79,15 @@ def _check_options(args) -> None:
 
     check_output_dir(args.out, files=OPEN_LOOP_FILES if args.open_loop else COSIM_FILES,
                      inputs=input_files(args))
+
+
+def _check_source(args) -> None:
+    """Forces from a file or from allocation options, not both."""
+    inline = [f"--{name.replace('_', '-')}" for name in _ALLOCATION_OPTIONS
+              if getattr(args, name) is not None]
+    if args.forces and inline:
+        raise UsageError(f"give either --forces FILE or allocation options, not both (got "
+                         f"{', '.join(inline)})")
 
 
 def _motion_module(model, text: str | None):
@@ -125,6 +134,9 @@ def run(args) -> int:
 
     from .common import build_model
 
+    if args.closed_loop:
+        _check_source(args)
+        return run_closed_loop(args)
     _check_options(args)
     if not args.forces:
         allocation_kwargs(args, args.method or "penalty", w_default=500.0)  # usage first
