@@ -7,7 +7,6 @@ import json
 
 import numpy as np
 import pytest
-
 from _cli import one_error_line, run
 
 pytestmark = pytest.mark.slow
