@@ -33,13 +33,27 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
     (scaled units), ``stats`` (8,) as :data:`STATS`.
     """
     n = J.shape[1]
-    bs = sbuf[:6]
-    los = sbuf[6 : 6 + n]
-    his = sbuf[6 + n : 6 + 2 * n]
-    ps = sbuf[6 + 2 * n : 6 + 3 * n]
-    cert = sbuf[6 + 3 * n : 12 + 3 * n]
-    G = sbuf[12 + 3 * n : 48 + 3 * n].reshape((6, 6))
-    z = sbuf[48 + 3 * n : 54 + 3 * n]
+    return _sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, cold,
+                   views(fbuf, n), iviews(ibuf, n), _sviews(sbuf, n), out_x, out_y, stats)
+
+
+@njit
+def _sviews(sbuf, n):
+    """Named views of the scaled-data workspace: ``bs``, ``los``, ``his``, ``ps``, ``cert``,
+    ``G``, ``z``."""
+    return (sbuf[:6], sbuf[6 : 6 + n], sbuf[6 + n : 6 + 2 * n], sbuf[6 + 2 * n : 6 + 3 * n],
+            sbuf[6 + 3 * n : 12 + 3 * n], sbuf[12 + 3 * n : 48 + 3 * n].reshape((6, 6)),
+            sbuf[48 + 3 * n : 54 + 3 * n])
+
+
+@njit
+def _sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, cold, fv, iv, sv, out_x,
+            out_y, stats):
+    """:func:`allocate_sample` on the workspace's views."""
+    n = J.shape[1]
+    bs, los, his, ps, cert, G, z = sv
+    (x, _, _, mu, _, y, _, _, _, _, _, mug, _, _, _, eg, xe, xh, xu, sg, g, _, _, _) = fv
+    wcnt, wl, gw, fixed, _, _, held = iv
     for k in range(8):
         stats[k] = np.nan
     finite = True
@@ -47,7 +61,7 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
         finite &= np.isfinite(b[i])
     # J J^T over every leg: its diagonal is finite when every entry of J is (a non-finite
     # diagonal from huge finite entries is told apart by the scan)
-    gram(J, ibuf, False, G)
+    gram(J, fixed, False, G)
     for i in range(6):
         finite &= np.isfinite(G[i, i])
     if not finite:
@@ -103,18 +117,14 @@ def allocate_sample(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, c
             los[j] = lj
             his[j] = hj
     rows = has_prev and w > 0.0  # the mutation rows (with w = 0 they never bind)
-    last = ibuf[ibuf.shape[0] - 1]  # whether the working set held has mutation rows
-    cold = cold or last != (1 if rows else 0)
-    ibuf[ibuf.shape[0] - 1] = 1 if rows else 0
+    cold = cold or held[0] != (1 if rows else 0)  # the working set held is of the other kind
+    held[0] = 1 if rows else 0
     status, it = solve(J, bs, los, his, ps, rows, 1.0 / (1.0 + w), w / (1.0 + w), cold,
-                       max_iter, _WARM_ITER, _TOL_P, _TOL_D, fbuf, ibuf)
+                       max_iter, _WARM_ITER, _TOL_P, _TOL_D, fv, iv)
     stats[6] = it
     if status != OPTIMAL:
         stats[7] = status
         return status
-    (x, _, _, mu, _, y, _, _, _, _, _, mug, _, _, _, eg, xe, xh, xu, sg, g, _,
-     _) = views(fbuf, n)
-    wcnt, wl, gw, fixed, _, _ = iviews(ibuf, n)
     certify(J, bs, los, his, ps, has_prev, rows, w, x, y, g, mu, mug, wcnt, wl, gw, fixed, eg,
             xe, xh, xu, sg, cert)
     V = cert[2]
@@ -144,12 +154,15 @@ def allocate_batch(J, b, lo, hi, K, prev, has_prev, w, scale0, tol, max_iter, co
     (T, n) [N]; ``K``: (n,) [N]; ``prev``: (n,) forces before ``start`` (read when
     ``has_prev``). Writes ``F`` (T, n) [N], ``Y`` (T, 6), ``S`` (T, 8) row by row and returns
     the first sample that is not certified (``T`` when all are)."""
-    T = J.shape[0]
+    T, _, n = J.shape
+    fv = views(fbuf, n)
+    iv = iviews(ibuf, n)
+    sv = _sviews(sbuf, n)
     for t in range(start, T):
         p = prev if t == start else F[t - 1]
         hp = has_prev if t == start else True
-        st = allocate_sample(J[t], b[t], lo[t], hi[t], K, p, hp, w, scale0, tol, max_iter,
-                             cold and t == start, fbuf, ibuf, sbuf, F[t], Y[t], S[t])
+        st = _sample(J[t], b[t], lo[t], hi[t], K, p, hp, w, scale0, tol, max_iter,
+                     cold and t == start, fv, iv, sv, F[t], Y[t], S[t])
         if st != OPTIMAL:
             return t
     return T

@@ -344,22 +344,23 @@ def _dual_feasible(mu, mug, tol):
 
 
 @njit
-def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p, tol_d, fbuf,
-          ibuf):
+def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p, tol_d, fv,
+          iv):
     r"""Solve one sample (scaled data, module docstring). Returns ``(status, pivots)``.
 
     ``lo``, ``hi``: (n,) bounds with the mutation bound merged in (``-inf``/``inf`` where none;
     ``lo == hi`` fixes a leg, e.g. a passive one); ``p``: previous forces (ignored unless
-    ``has_prev``); ``fbuf``, ``ibuf``: the workspace of :func:`workspace_sizes`, which keeps
-    ``W`` from one call to the next. A warm start that needs more than ``warm_iter`` pivots
-    starts again from the crash (at most ``max_iter`` pivots). On return ``x = fbuf[:n]``
-    holds the forces, ``fbuf[n]``/``fbuf[n + 1]`` ``h``/``u``, and the multipliers sit where
-    :func:`views` finds them (with ``g = J^T y``). ``J``: (6, n).
+    ``has_prev``); ``fv``, ``iv``: the :func:`views` and :func:`iviews` of the workspace of
+    :func:`workspace_sizes` (made once by the caller), which keeps ``W`` from one call to the
+    next. A warm start that needs more than ``warm_iter`` pivots
+    starts again from the crash (at most ``max_iter`` pivots). On return ``x`` holds the
+    forces, ``hu`` ``h`` and ``u``, and ``y``, ``mu``, ``mug`` the multipliers (with
+    ``g = J^T y``). ``J``: (6, n).
     """
     n = J.shape[1]
-    x = views(fbuf, n)[0]
-    eg = views(fbuf, n)[15]
-    wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
+    x = fv[0]
+    eg = fv[15]
+    wcnt, wl, gw, fixed, free, piv, _ = iv
     nact = 0
     bad = False
     eg0 = 0.0
@@ -391,23 +392,23 @@ def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p,
     eg[0] = eg0
     eg[1] = eg1
     st, it = _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter if cold else warm_iter,
-                  tol_p, tol_d, fbuf, ibuf)
+                  tol_p, tol_d, fv, iv)
     if not cold and st != OPTIMAL and st != INFEASIBLE:
         # the previous working set is far from this sample's: start again from the crash
-        st, it2 = _run(J, b, lo, hi, p, has_prev, c_h, c_u, True, max_iter, tol_p, tol_d, fbuf,
-                       ibuf)
+        st, it2 = _run(J, b, lo, hi, p, has_prev, c_h, c_u, True, max_iter, tol_p, tol_d, fv,
+                       iv)
         it += it2
     return st, it
 
 
 @njit
-def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf, ibuf):
-    """The phases of :func:`solve` from the working set in ``ibuf`` (``cold``: from the
+def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, iv):
+    """The phases of :func:`solve` from the working set in ``iv`` (``cold``: from the
     crash)."""
     n = J.shape[1]
     (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, rb, eg, xe, xh, xu, sg, g, gd,
-     work) = views(fbuf, n)
-    wcnt, wl, gw, fixed, free, piv = iviews(ibuf, n)
+     work, hu) = fv
+    wcnt, wl, gw, fixed, free, piv, _ = iv
     nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh,
                           xu, sg, rb)
     if cold or not ok:
@@ -506,8 +507,8 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fbuf
                                  oj, ok_, ej, et)
         if not ok:
             return SINGULAR, it
-    fbuf[n] = h
-    fbuf[n + 1] = u
+    hu[0] = h
+    hu[1] = u
     return OPTIMAL, it
 
 
@@ -651,8 +652,9 @@ def workspace_sizes(n: int) -> tuple[int, int]:
 def views(fbuf, n):
     """Named views of the float workspace: ``x``, ``dx``, ``ct``, ``mu``, ``dmu`` ((3, n)),
     ``y``, ``dy``, ``v``, ``M``, ``LU``, ``erow``, ``mug``, ``dmug``, ``ctq``, ``rb``, ``eg``,
-    the primary constraints ``xe``, ``xh``, ``xu``, ``sg``, ``g = J^T y``, ``gd = J^T dy``, and
-    the crash's ``work``."""
+    the primary constraints ``xe``, ``xh``, ``xu``, ``sg``, ``g = J^T y``, ``gd = J^T dy``, the
+    crash's ``work`` and ``hu`` (``h``, ``u``). Made once per call from Python (each view costs
+    a reference count)."""
     o = n + 2
     x = fbuf[:n]
     dx = fbuf[o : o + n]
@@ -687,18 +689,20 @@ def views(fbuf, n):
     ctq = fbuf[o + 170 : o + 171]
     eg = fbuf[o + 172 : o + 174]
     work = fbuf[o + 176 : o + 240 + 6 * n]
+    hu = fbuf[n : n + 2]
     return (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, rb, eg, xe, xh, xu, sg,
-            g, gd, work)
+            g, gd, work, hu)
 
 
 @njit
 def iviews(ibuf, n):
     """Named views of the integer workspace: ``wcnt``, ``wl``, ``gw``, ``fixed``, ``free``,
-    ``piv``."""
+    ``piv`` and ``rows`` (1,), whether the working set held has mutation rows."""
     wcnt = ibuf[:n]
     wl = ibuf[n : 4 * n].reshape((n, 3))
     gw = ibuf[4 * n : 4 * n + 2]
     fixed = ibuf[4 * n + 2 : 5 * n + 2]
     free = ibuf[5 * n + 2 : 5 * n + 10]
     piv = ibuf[5 * n + 10 : 5 * n + 18]
-    return wcnt, wl, gw, fixed, free, piv
+    rows = ibuf[ibuf.shape[0] - 1 :]
+    return wcnt, wl, gw, fixed, free, piv, rows
