@@ -17,7 +17,9 @@ pytestmark = pytest.mark.slow  # the quick paper run alone takes about 15 s
 
 FIGURES = ("fig_Ht_1x2.png", "fig_Ut_1x2.png", "fig_bars_1x2.png", "fig_pareto_1x2.png",
            "fig_cosim_1x2_pose.png", "fig_cosim_1x2_forces.png", "fig_open_loop_1x2.png")
-COSIM_DATA = ("cosim_1x2.csv", "cosim_1x2.json", "open_loop_1x2.csv", "open_loop_1x2.json")
+COSIM_DATA = ("cosim_1x2.csv", "cosim_1x2.json", "open_loop_1x2.csv", "open_loop_1x2.json",
+              "closed_loop_1x2.md", "closed_loop_1x2.json", "fig_closed_loop_1x2_attitude.png",
+              "fig_closed_loop_1x2_spread.png")
 HISTORY = re.compile(r"session|previously|run before|earlier run|rerun|re-run", re.IGNORECASE)
 """Development-history wording that no generated table may contain."""
 
@@ -293,6 +295,29 @@ def test_cli_defaults_are_relative_to_the_current_directory():
         args = parser.parse_args(["bench", suite])
         assert args.out is None  # resolved by the suite to ./mcpm-bench/<suite>
     assert parser.parse_args(["bench", "growth", "--case-timeout", "5"]).case_timeout == 5.0
+
+
+def test_closed_loop_table_matches_its_json_and_a_rerun(quick_run):
+    """``closed_loop.md`` shows what ``closed_loop_1x2.json`` holds, and one of its rows is
+    what a fresh run of that case gives (the simulation is deterministic)."""
+    from control.policies import make_policy
+    from dynamics import paper_model, paper_trajectory
+    from dynamics.closed_loop import Actuators, closed_loop
+
+    data = json.loads((quick_run / "closed_loop_1x2.json").read_text())
+    md = (quick_run / "closed_loop.md").read_text()
+    rows = {(r["method"], r["condition"]): r for r in data["rows"]}
+    assert len(rows) == 20
+    r = rows["minmax", "spread"]
+    assert f"| min-max | lag with spread | {r['position_error_max_um']:.3g} |" in md
+    model = paper_model("1x2")
+    again = closed_loop(model, paper_trajectory(), make_policy("minmax", 12, lower=-3000.0,
+                                                              upper=3000.0),
+                        actuators=Actuators(), duration=data["settings"]["duration_s"])
+    assert again.summary()["attitude_error_max_urad"] == pytest.approx(
+        r["attitude_error_max_urad"], rel=1e-9)
+    fail = rows["penalty", "failure"]["failure"]
+    assert fail["peak_position_error_um"] > rows["penalty", "spread"]["position_error_max_um"]
 
 
 def test_cosim_rows_are_confirmed_and_match_their_json(quick_run):

@@ -9,6 +9,9 @@ On the built-in paper models (layouts 1 x 2 and 2 x 2, trajectory Eq. (27), 628 
 * the exact mutation-constrained front ``H*(K) = min H s.t. U_t <= K``;
 * the paper's co-simulation (Figs 5-7) in MuJoCo: the penalty allocation at w = 500 drives
   every module but the last, whose legs follow the motion (``cosim.md`` and its figures);
+* the closed loop in MuJoCo on 2 x 2: every method inside the machine's controller under ideal
+  actuators, a lag, a lag with spread and a leg failure, and a sweep of the spread
+  (``closed_loop.md`` and its figures);
 
 and writes figures, Markdown tables, a CSV, ``summary.json`` and ``findings.md`` (generated
 from ``summary.json``) into the output folder (default ``./mcpm-bench/paper``).
@@ -18,10 +21,10 @@ memory as the ``ru_maxrss`` delta over the process's post-import baseline).
 
 Modules: :mod:`.config` (what a run covers), :mod:`.runs` (the per-layout runs),
 :mod:`.performance` (solver ratios and the trajectory target), :mod:`.cosim` (the MuJoCo
-co-simulation), :mod:`.growth` (the growth study), :mod:`.figures`, :mod:`.reports` (tables,
+co-simulation), :mod:`.closed_loop` (the closed-loop comparison), :mod:`.growth` (the growth study), :mod:`.figures`, :mod:`.reports` (tables,
 CSV, findings), :mod:`.stages` (the stages a run reports and the work of each, behind the
-progress total and ETA) and :mod:`.suite` (the entry point). Only the public API of ``dynamics`` and
-``allocator`` is used.
+progress total and ETA) and :mod:`.suite` (the entry point). Only the public API of ``dynamics``,
+``allocator`` and ``control`` is used.
 
 Entry points: :func:`run_paper_benchmark` (``mcpm bench paper [--quick] [--skip-growth]``,
 ``python -m benchmarks.paper``) and :func:`run_growth_benchmark` (``mcpm bench growth``).

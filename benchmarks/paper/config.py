@@ -80,6 +80,13 @@ class BenchmarkConfig:
         driven by motion, as in the paper's Figs 5-7).
     cosim_samples : int or None
         Samples of Eq. (27) for the co-simulation (``None``: all 628, 62.8 s).
+    closed_loop_layouts : tuple
+        Layouts of the closed-loop comparison (:mod:`benchmarks.paper.closed_loop`).
+    closed_loop_duration : float [s]
+        Simulated time of each closed-loop run from the first sample (5 s hold the 2 x 2
+        min-max allocation's first switch of its active set, at 4.04 s).
+    closed_loop_spreads : tuple
+        Spreads of the actuator lag in the sweep.
     """
 
     layouts: tuple = LAYOUTS
@@ -100,6 +107,9 @@ class BenchmarkConfig:
     target_repeats: int = 7
     cosim_layouts: tuple = LAYOUTS
     cosim_samples: int | None = None
+    closed_loop_layouts: tuple = ("2x2",)
+    closed_loop_duration: float = 5.0
+    closed_loop_spreads: tuple = (0.0, 0.01, 0.03, 0.1, 0.3)
 
     @classmethod
     def full(cls) -> BenchmarkConfig:
@@ -115,4 +125,5 @@ class BenchmarkConfig:
                    step_backend_layout="1x2", growth_T_layout="1x2", growth_T=(628, 2000),
                    growth_layouts=("1x2",), target_layout="1x2", target_repeats=2,
                    growth_budget_s=20.0, growth_case_timeout_s=15.0,
-                   cosim_layouts=("1x2",), cosim_samples=60)
+                   cosim_layouts=("1x2",), cosim_samples=60, closed_loop_layouts=("1x2",),
+                   closed_loop_duration=1.5, closed_loop_spreads=(0.0, 0.1))

@@ -18,6 +18,7 @@ __all__ = [
     "LEAST_NORM_MINMAX_WORK",
     "EXACT_STEP_WORK",
     "FIGURES_WORK",
+    "closed_loop_work",
     "cosim_work",
     "exact_trajectory_work",
     "front_point_work",
@@ -98,6 +99,15 @@ def cosim_work(cfg: BenchmarkConfig, layout: str) -> float:
     return samples / 628 * 0.45 * _n(layout) + 3.0
 
 
+def closed_loop_work(cfg: BenchmarkConfig, layout: str) -> float:
+    """The closed-loop comparison of one layout: five methods under four conditions and the
+    sweep's other spreads for three methods, about 0.15 ms per tick and 12 legs on 2 cores,
+    and the whole-trajectory plan."""
+    runs = 20 + 3 * len([s for s in cfg.closed_loop_spreads if s not in (0.0, 0.1)])
+    return runs * cfg.closed_loop_duration * 1000 * (0.2e-3 + 0.15e-3 * _n(layout) / 12) \
+        + 0.05 * _n(layout)
+
+
 def growth_case_work(cfg: BenchmarkConfig, layout: str, T: int, horizon: str) -> float:
     """One growth case in its spawned process (capped by the case timeout): the process,
     the warm-up, building the problem and the solve, from the scaling the study measures."""
@@ -150,6 +160,7 @@ def _stages(cfg: BenchmarkConfig, skip_growth: bool) -> list[float]:
     out += [linprog_work(cfg, layout, T) for layout, T in cfg.linprog_cases]
     out += [target_work(cfg), step_backends_work(cfg)]
     out += [cosim_work(cfg, layout) for layout in cfg.cosim_layouts]
+    out += [closed_loop_work(cfg, layout) for layout in cfg.closed_loop_layouts]
     if not skip_growth:
         out += list(growth_works(cfg, cfg.growth_budget_s).values())
     return out + [FIGURES_WORK]
@@ -158,7 +169,8 @@ def _stages(cfg: BenchmarkConfig, skip_growth: bool) -> list[float]:
 def stage_count(cfg: BenchmarkConfig, skip_growth: bool = False) -> int:
     """Number of stages a run of ``cfg`` reports (its progress total): per layout least
     norm and min-max, three per weight, the front's search and points; the performance
-    comparisons, the co-simulations, the growth cases and the figures."""
+    comparisons, the co-simulations, the closed-loop comparisons, the growth cases and the
+    figures."""
     return len(_stages(cfg, skip_growth))
 
 

@@ -1,5 +1,5 @@
 """``run_paper_benchmark``: the per-layout runs, the performance comparisons, the MuJoCo
-co-simulation and the growth study, then every figure and table (``mcpm bench paper``)."""
+co-simulation, the closed-loop comparison and the growth study, then every figure and table (``mcpm bench paper``)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import time
 from dataclasses import asdict
 
 from ..common import Progress, Reporter, json_default, machine_info, prepare_out_dir
+from .closed_loop import closed_loop_markdown, run_closed_loop
 from .config import BenchmarkConfig
 from .cosim import cosim_markdown, run_cosim
 from .figures import write_figures
@@ -26,10 +27,11 @@ from .stages import FIGURES_WORK, stage_count, stage_work
 __all__ = ["OUTPUT_FILES", "run_paper_benchmark", "stage_count"]
 
 OUTPUT_FILES = ("results.md", "results.csv", "performance.md", "growth.md", "cosim.md",
-                "summary.json", "findings.md")
+                "closed_loop.md", "summary.json", "findings.md")
 """Files written besides the four figures per layout (``fig_Ht_<layout>.png``, ``fig_Ut_``,
 ``fig_bars_``, ``fig_pareto_``) and the co-simulation's files per layout
-(:func:`~benchmarks.paper.cosim.cosim_files`)."""
+(:func:`~benchmarks.paper.cosim.cosim_files`) and the closed-loop comparison's
+(:func:`~benchmarks.paper.closed_loop.closed_loop_files`)."""
 
 _GROWTH_RESERVE_S = 15.0
 """Seconds of the overall budget kept for the figures and tables after the growth study."""
@@ -85,6 +87,7 @@ def _run(cfg: BenchmarkConfig, seed: int, quick: bool, skip_growth: bool, rep: R
         summary["layouts"][layout] = run_layout(layout, cfg, seed, rep, deadline)
     summary["performance"] = run_performance(cfg, summary["layouts"], rep, deadline)
     summary["cosim"] = run_cosim(cfg, rep, out)
+    summary["closed_loop"] = run_closed_loop(cfg, rep, out)
     if not skip_growth:
         summary["growth"] = run_growth(cfg, rep, deadline - _GROWTH_RESERVE_S)
     rep("writing figures and tables", FIGURES_WORK)
@@ -95,6 +98,7 @@ def _run(cfg: BenchmarkConfig, seed: int, quick: bool, skip_growth: bool, rep: R
     (out / "performance.md").write_text(performance_markdown(summary))
     (out / "growth.md").write_text(growth_markdown(summary))
     (out / "cosim.md").write_text(cosim_markdown(summary))
+    (out / "closed_loop.md").write_text(closed_loop_markdown(summary))
     slim = {**summary, "layouts": {k: {kk: vv for kk, vv in v.items() if kk not in ("curves", "t")}
                                    for k, v in summary["layouts"].items()}}
     (out / "summary.json").write_text(json.dumps(slim, indent=1, default=json_default))
