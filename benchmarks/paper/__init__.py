@@ -21,10 +21,10 @@ memory as the ``ru_maxrss`` delta over the process's post-import baseline).
 
 Modules: :mod:`.config` (what a run covers), :mod:`.runs` (the per-layout runs),
 :mod:`.performance` (solver ratios and the trajectory target), :mod:`.cosim` (the MuJoCo
-co-simulation), :mod:`.closed_loop` (the closed-loop comparison), :mod:`.growth` (the growth study), :mod:`.figures`, :mod:`.reports` (tables,
-CSV, findings), :mod:`.stages` (the stages a run reports and the work of each, behind the
-progress total and ETA) and :mod:`.suite` (the entry point). Only the public API of ``dynamics``,
-``allocator`` and ``control`` is used.
+co-simulation), :mod:`.closed_loop` (the closed-loop comparison), :mod:`.growth` (the growth
+study), :mod:`.figures`, :mod:`.reports` (tables, CSV, findings), :mod:`.stages` (the stages a
+run reports and the work of each, behind the progress total and ETA) and :mod:`.suite` (the
+entry point). Only the public API of ``dynamics``, ``allocator`` and ``control`` is used.
 
 Entry points: :func:`run_paper_benchmark` (``mcpm bench paper [--quick] [--skip-growth]``,
 ``python -m benchmarks.paper``) and :func:`run_growth_benchmark` (``mcpm bench growth``).

@@ -1,5 +1,6 @@
 """``run_paper_benchmark``: the per-layout runs, the performance comparisons, the MuJoCo
-co-simulation, the closed-loop comparison and the growth study, then every figure and table (``mcpm bench paper``)."""
+co-simulation, the closed-loop comparison and the growth study, then every figure and table
+(``mcpm bench paper``)."""
 
 from __future__ import annotations
 
