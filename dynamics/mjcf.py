@@ -11,8 +11,10 @@ Built from the model object, assembled at the home pose, with every mass and ine
   the platform at ``b_k`` (a ball joint: a U-P-S leg, which is not over-constrained).
 * force-driven leg: a ``motor`` on its slide (``ctrl`` = leg force [N], positive extending);
   with actuator time constants, a first-order actuator instead (``dyntype="filter"``: the
-  force follows ``ctrl`` with ``d f / dt = (ctrl - f) / tau_k``, integrated exactly over a step
-  with ``ctrl`` held), optionally clamped to a force range.
+  force follows ``ctrl`` with ``d f / dt = (ctrl - f) / tau_k``, integrated with the rest of
+  the state: under RK4 off the exact step response by ``(h / tau)^5 / 120`` of the change per
+  step, where ``filterexact`` under RK4 falls 9 % short of it at ``h / tau = 0.2``),
+  optionally clamped to a force range.
 * motion-driven leg: its slide tied by a joint equality to a heavy driver body on a horizontal
   slide of its own, whose position and rate the simulation resets to the inverse-kinematics
   length and rate at every step, so every integrator stage sees a moving target.
