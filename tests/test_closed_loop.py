@@ -270,3 +270,23 @@ def test_tick_weights_keep_the_rates():
     assert w_h == pytest.approx(5e4) and k_h == pytest.approx(1.0)
     # the same penalty per second and the same bound per second
     assert w_h * 1e-3 == pytest.approx(500.0 * 0.1) and k_h / 1e-3 == pytest.approx(100 / 0.1)
+
+
+def test_force_noise_is_seeded_and_force_limits_clamp():
+    model = paper_model("1x2")
+    traj = paper_trajectory()
+
+    def run(**act):
+        return closed_loop(model, traj, make_policy("least_norm", model.n_legs),
+                           actuators=Actuators(**act), duration=0.3, keep_forces=True)
+
+    quiet, a, b, c = run(), run(noise=5.0, seed=1), run(noise=5.0, seed=1), run(noise=5.0,
+                                                                                 seed=2)
+    np.testing.assert_array_equal(a.pose_error, b.pose_error)
+    assert not np.array_equal(a.pose_error, c.pose_error)
+    assert a.position_error.max() > 10 * quiet.position_error.max()
+    # a limit below the largest force the legs need: the delivered forces stop at it
+    need = np.abs(quiet.forces).max()
+    limited = run(lower=-0.9 * need, upper=0.9 * need)
+    assert np.abs(limited.delivered).max() <= 0.9 * need * (1 + 1e-12)
+    assert np.isclose(np.abs(limited.delivered).max(), 0.9 * need)
