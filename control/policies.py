@@ -21,14 +21,16 @@ every tick is certified. ``w`` and ``K`` are given per sample of the trajectory,
 After a leg is dropped its bounds are zero; the penalty step continues from the previous forces
 with that leg at zero (the least change that takes up its load), the mutation-bounded step
 restarts from min-max for one tick (taking up a leg's load is a jump no per-tick bound
-admits).
+admits). A tick at which the mutation bound cannot be met (the controller asks for a wrench
+change faster than the bound allows, as after a failure) is solved without it, as min-max,
+and counted (``relaxed`` in :meth:`StepPolicy.stats`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from allocator import StepAllocator
+from allocator import InfeasibleError, StepAllocator
 from dynamics.closed_loop import LeastNormPolicy, PlanPolicy
 
 __all__ = ["POLICIES", "StepPolicy", "make_policy", "tick_weights"]
@@ -70,19 +72,34 @@ class StepPolicy:
         self._hi = np.broadcast_to(np.asarray(upper, float), (n,)).copy()
         self._alloc = StepAllocator(n, w=w, lower=self._lo, upper=self._hi,
                                     max_mutation=max_mutation, backend=backend)
-        self._restart_on_drop = max_mutation is not None
+        self._bounded = max_mutation is not None
         self._bounds: tuple | None = None  # per-call bounds once a leg is dropped
+        self.relaxed = 0
+        """Ticks solved without the mutation bound (it could not be met)."""
+        self._refuted = 0  # infeasible attempts, which the allocator counts as fallbacks
 
     @property
     def fallbacks(self) -> int:
         """Ticks the active set could not certify (solved by DAQP)."""
-        return self._alloc.fallbacks
+        return self._alloc.fallbacks - self._refuted
+
+    def stats(self) -> dict:
+        """Counts of the run: ticks solved by the fallback backend, and without the
+        mutation bound."""
+        return {"fallbacks": self.fallbacks, "relaxed": self.relaxed}
 
     def __call__(self, k, t, J, w, out):
-        if self._bounds is None:
-            self._alloc.step(J, w, out=out)
-        else:
-            self._alloc.step(J, w, lower=self._bounds[0], upper=self._bounds[1], out=out)
+        lo, hi = (None, None) if self._bounds is None else self._bounds
+        before = self._alloc.fallbacks
+        try:
+            self._alloc.step(J, w, lower=lo, upper=hi, out=out)
+        except InfeasibleError:
+            if not self._bounded:
+                raise
+            self._refuted += self._alloc.fallbacks - before
+            self._alloc.reset()  # the bound cannot be met: min-max for this tick
+            self._alloc.step(J, w, lower=lo, upper=hi, out=out)
+            self.relaxed += 1
 
     def drop(self, leg: int) -> None:
         lo = self._lo if self._bounds is None else self._bounds[0]
@@ -91,7 +108,7 @@ class StepPolicy:
         lo[leg] = hi[leg] = 0.0
         self._bounds = (lo, hi)
         prev = self._alloc.previous
-        if self._restart_on_drop or prev is None:
+        if self._bounded or prev is None:
             self._alloc.reset()
         else:
             prev[leg] = 0.0

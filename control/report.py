@@ -57,8 +57,15 @@ def comparison_markdown(cmp: Comparison, prefix: str = "") -> str:
                 if "peak_position_error_um" in fail else "")
         back = ("never" if fail and fail.get("return_time_s") is None and "return_factor"
                 in fail else _f(fail.get("return_time_s"), ".3f"))
+        note = ""
+        if s.get("stopped"):
+            note = f" (stopped: {s['stopped']})"
+        relaxed = s.get("policy_stats", {}).get("relaxed")
+        if relaxed:
+            note += f" ({relaxed} ticks without the bound)"
         lines.append(
-            f"| {_LABEL[r.method]} | {_COND[r.condition]} | {s['position_error_max_um']:.3g} | "
+            f"| {_LABEL[r.method]} | {_COND[r.condition]}{note} | "
+            f"{s['position_error_max_um']:.3g} | "
             f"{s['position_error_rms_um']:.3g} | {s['attitude_error_max_urad']:.3g} | "
             f"{s['attitude_error_rms_urad']:.3g} | {s['mutation_max_N']:.3g} | "
             f"{s['null_rate_max_N_per_s']:.3g} | {s['latency_median_us']:.0f} / "

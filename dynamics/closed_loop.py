@@ -202,6 +202,8 @@ class Policy(Protocol):
     def drop(self, leg: int) -> None:
         """The leg is passive from now on: its force is zero."""
 
+    # optional: ``stats() -> dict``, counts of the run (recorded in the result)
+
 
 def _solve_rows(J: np.ndarray, r: np.ndarray, alive: np.ndarray | None) -> np.ndarray:
     """The least-norm ``x`` with ``J x = r`` over the legs ``alive`` (all when ``None``)."""
@@ -352,6 +354,8 @@ class ClosedLoopResult:
         failed), else ``None``; the arrays hold the ticks before.
     settings : dict
         The controller, actuator and simulation settings.
+    policy_stats : dict
+        The policy's own counts (``stats()``, when it has one), e.g. fallbacks.
     """
 
     policy: str
@@ -370,6 +374,7 @@ class ClosedLoopResult:
     wall_time: float
     stopped: str | None = None
     settings: dict = field(default_factory=dict)
+    policy_stats: dict = field(default_factory=dict)
 
     def after(self, t_from: float) -> np.ndarray:
         """Mask of the ticks at or after ``t_from`` [s]."""
@@ -387,7 +392,7 @@ class ClosedLoopResult:
         ``reference`` (intact) run's maximum."""
         s: dict = {"policy": self.policy, "ticks": int(self.t.size),
                    "wall_time_s": self.wall_time, "stopped": self.stopped,
-                   "settings": self.settings}
+                   "policy_stats": self.policy_stats, "settings": self.settings}
         if not self.t.size:
             return s
         m = self.settled()
@@ -673,7 +678,8 @@ def closed_loop(model, traj, policy: Policy, *, actuators: Actuators | None = No
         pos_err[sl].copy(), att_err[sl].copy(), mutation[sl].copy(), null_rate[sl].copy(),
         wrench_err[sl].copy(), latency[sl].copy(),
         None if keep_u is None else keep_u[sl].copy(),
-        None if keep_f is None else keep_f[sl].copy(), taus, failure, wall, stopped, cfg)
+        None if keep_f is None else keep_f[sl].copy(), taus, failure, wall, stopped, cfg,
+        dict(policy.stats()) if hasattr(policy, "stats") else {})
     _log.info("closed loop (%s): %d ticks in %.1f s", result.policy, done, wall)
     if stopped:
         raise DivergenceError(stopped, result)

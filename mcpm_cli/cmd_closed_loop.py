@@ -278,6 +278,10 @@ def run_closed_loop(args) -> int:
               f"{s['null_rate_max_N_per_s']:.3g} N/s (RMS {s['null_rate_rms_N_per_s']:.3g})")
         print(f"latency  allocator median {s['latency_median_us']:.1f} µs, p99 "
               f"{s['latency_p99_us']:.1f} µs, max {s['latency_max_us']:.1f} µs")
+        st = s.get("policy_stats", {})
+        if st.get("fallbacks") or st.get("relaxed"):
+            print(f"ticks    {st.get('fallbacks', 0)} solved by the fallback backend, "
+                  f"{st.get('relaxed', 0)} without the mutation bound (it could not be met)")
         if failure is not None:
             f = s["failure"]
             back = ("never" if f.get("return_time_s") is None

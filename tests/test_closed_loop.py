@@ -290,3 +290,15 @@ def test_force_noise_is_seeded_and_force_limits_clamp():
     limited = run(lower=-0.9 * need, upper=0.9 * need)
     assert np.abs(limited.delivered).max() <= 0.9 * need * (1 + 1e-12)
     assert np.isclose(np.abs(limited.delivered).max(), 0.9 * need)
+
+
+def test_a_mutation_bound_the_loop_cannot_meet_is_relaxed_and_counted():
+    # after a failure the controller asks for more change per tick than K_h = 1 N allows:
+    # those ticks are solved as min-max, counted, and the platform returns
+    leg = failure_leg(_model(), paper_trajectory(), 2.0)
+    intact = _run("mutation")
+    r = _run("mutation", failure=LegFailure(leg, 2.0))
+    assert intact.policy_stats == {"fallbacks": 0, "relaxed": 0}
+    assert r.policy_stats["relaxed"] > 0 and r.policy_stats["fallbacks"] == 0
+    assert r.stopped is None and r.t.size == intact.t.size
+    assert r.summary(intact)["failure"]["return_time_s"] < 1.0
