@@ -41,8 +41,10 @@ Every function takes ``J`` as given, (6, n), and works leg by leg on contiguous 
 each pass over the legs is a vector loop. :func:`assemble` also writes the primary constraint
 of every leg as coefficients of its force, :math:`\tau_j = x_e + x_h h + x_u u`
 (``xe``, ``xh``, ``xu``: ``s e``, ``-s c_h``, ``-s c_u``; a fixed leg ``x_e = l_j``, a free one
-zeros) with its sign ``sg`` (0 when not tied), and ``rb = sum_j x_{e,j} a_j``: the point and the
-multipliers then take one pass over the legs each, and a direction none over ``J``.
+zeros) with its sign ``sg`` (0 when not tied), and the sums ``g_H = sum_j x_{h,j} a_j``,
+``g_U = sum_j x_{u,j} a_j``, ``rb = sum_j x_{e,j} a_j``: the point and the multipliers then
+take one pass over the legs each, and a direction none over ``J``. A pivot changes the primary
+constraint of at most two legs, so it updates the sums by their columns instead of a pass.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ import numpy as np
 
 from ._compiled import njit
 
-__all__ = ["coef", "exists", "assemble", "primal", "dual", "TYPES", "MAXE"]
+__all__ = ["coef", "exists", "assemble", "primal", "dual", "TYPES", "MAXE", "ALL"]
 
 TYPES = 6
 """Constraint types of a leg."""
@@ -90,38 +92,87 @@ def exists(t, has_prev, lo, hi):
     return lo > -np.inf
 
 
+ALL = -2
+"""``j1`` of :func:`assemble`: every leg's primary constraint is computed again."""
+
+
 @njit
-def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu, sg, rb):
+def _primary(j, p, lo, hi, fixed, wcnt, wl):
+    """``(sg, xh, xu, xe)`` of leg ``j`` (module docstring), without branches."""
+    t = wl[j, 0]
+    tied = (wcnt[j] > 0) & (fixed[j] == 0)
+    s1 = -1.0 if t & 1 else 1.0
+    pj = p[j]
+    hj = hi[j]
+    lj = lo[j]
+    se = 0.0 if t < 2 else (pj if t < 4 else (hj if t == 4 else lj))
+    return (s1 if tied else 0.0, s1 if tied & (t < 2) else 0.0,
+            s1 if tied & ((t >> 1) == 1) else 0.0, se if tied else (lj if fixed[j] else 0.0))
+
+
+@njit
+def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu, sg, sums,
+             j1, j2):
     """Build and factor ``M`` for the working set; return ``(nF, nE, ok)``.
 
     ``free``: (8,) the free legs found; ``erow``: (2, 3) of each ``(h, u)`` row its owner
     (``3 j + k`` for the ``k``-th constraint of leg ``j``, ``-1 - g`` for global ``g``), and its
-    ``e_h``, ``e_u`` as floats in columns 1, 2; ``xe``, ``xh``, ``xu``, ``sg`` (n,) and ``rb``
-    (6,): the legs' primary constraints (module docstring). ``ok`` is false when ``W`` is not a
-    vertex (wrong count, or ``M`` singular).
+    ``e_h``, ``e_u`` as floats in columns 1, 2; ``xe``, ``xh``, ``xu``, ``sg`` (n,): the legs'
+    primary constraints, ``sums`` (3, 6): ``g_H``, ``g_U`` and ``rb`` (module docstring).
+    With ``j1 = ALL`` these are computed over every leg (one pass over ``J``); otherwise only
+    legs ``j1`` and ``j2`` (``-1``: none) changed their primary constraint since the last
+    call (a pivot), and the sums are updated by their columns. ``ok`` is false when ``W`` is
+    not a vertex (wrong count, or ``M`` singular).
     """
     n = J.shape[1]
+    if j1 == ALL:
+        for j in range(n):
+            sg[j], xh[j], xu[j], xe[j] = _primary(j, p, lo, hi, fixed, wcnt, wl)
+        for i in range(6):
+            row = J[i]
+            aH = 0.0
+            aU = 0.0
+            aE = 0.0
+            for j in range(n):
+                a = row[j]
+                aH += xh[j] * a
+                aU += xu[j] * a
+                aE += xe[j] * a
+            sums[0, i] = aH
+            sums[1, i] = aU
+            sums[2, i] = aE
+    else:
+        for q in range(2):
+            j = j1 if q == 0 else j2
+            if j < 0 or (q == 1 and j == j1):
+                continue
+            oh = xh[j]
+            ou = xu[j]
+            oe = xe[j]
+            sg[j], xh[j], xu[j], xe[j] = _primary(j, p, lo, hi, fixed, wcnt, wl)
+            dh = xh[j] - oh
+            du = xu[j] - ou
+            de = xe[j] - oe
+            if dh != 0.0 or du != 0.0 or de != 0.0:
+                for i in range(6):
+                    a = J[i, j]
+                    sums[0, i] += dh * a
+                    sums[1, i] += du * a
+                    sums[2, i] += de * a
+    # the free legs and the legs with further constraints
     nF = 0
     nE = 0
     for j in range(n):
         c = wcnt[j]
-        if fixed[j] or c == 0:
-            xe[j] = lo[j] if fixed[j] else 0.0
-            xh[j] = 0.0
-            xu[j] = 0.0
-            sg[j] = 0.0
-            if fixed[j]:
-                continue
+        if c == 1 or fixed[j]:
+            continue
+        if c == 0:
             if nF >= 6 + MAXE - 2:
                 return nF + 1, nE, False
             free[nF] = j
             nF += 1
             continue
-        s1, h1, u1, e1 = coef(wl[j, 0], p[j], lo[j], hi[j])
-        sg[j] = s1
-        xe[j] = s1 * e1
-        xh[j] = -s1 * h1
-        xu[j] = -s1 * u1
+        s1, h1, u1, _ = coef(wl[j, 0], p[j], lo[j], hi[j])
         for k in range(1, c):
             if nE >= MAXE:
                 return nF, nE + 1, False
@@ -145,20 +196,10 @@ def assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, 
         for c in range(m):
             M[r, c] = 0.0
     for i in range(6):
-        row = J[i]
-        aH = 0.0
-        aU = 0.0
-        aE = 0.0
-        for j in range(n):
-            a = row[j]
-            aH += xh[j] * a
-            aU += xu[j] * a
-            aE += xe[j] * a
-        M[i, nF] = aH
-        M[i, nF + 1] = aU
-        rb[i] = aE
+        M[i, nF] = sums[0, i]
+        M[i, nF + 1] = sums[1, i]
         for c in range(nF):
-            M[i, c] = row[free[c]]
+            M[i, c] = J[i, free[c]]
     for r in range(nE):
         M[6 + r, nF] = erow[r, 1]
         M[6 + r, nF + 1] = erow[r, 2]
@@ -239,7 +280,7 @@ def _solve_t(LU, piv, m, v):
 
 
 @njit
-def primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v, x, jd,
+def primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, sums, v, x, jd,
            kd, eg):
     """Solve for the point of ``W`` (``jd < -2``), or for the direction that keeps every other
     constraint of ``W`` active and opens constraint ``(jd, kd)`` at unit rate (``jd = -1 - g``:
@@ -254,7 +295,7 @@ def primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb,
     # the leg whose primary constraint opens: e_1 = -1, so its force moves by -s_1
     open1 = direction and jd >= 0 and kd == 0
     for i in range(6):
-        v[i] = 0.0 if direction else b[i] - rb[i]
+        v[i] = 0.0 if direction else b[i] - sums[2, i]
     if open1:
         for i in range(6):
             v[i] += sg[jd] * J[i, jd]

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._compiled import njit
-from .kkt import TYPES, assemble, coef, dual, exists, primal
+from .kkt import ALL, TYPES, assemble, coef, dual, exists, primal
 
 __all__ = ["solve", "OPTIMAL", "INFEASIBLE", "ITERATION_LIMIT", "SINGULAR", "UNBOUNDED",
            "TOO_FEW_LEGS"]
@@ -244,40 +244,37 @@ def _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, tau0):
 
 
 @njit
-def _any_violation(x, h, u, p, lo, hi, fixed, has_prev, gw, eg, tol):
-    """Whether any constraint, in ``W`` or not, is violated by more than ``tol`` (one vector
-    pass; the constraints of ``W`` hold at the point up to rounding)."""
+def _leg_violation(x, h, u, p, lo, hi, fixed, has_prev, lv):
+    """``lv[j]``: the largest violation of any constraint of leg ``j``, in ``W`` or not
+    (``-inf`` for a fixed leg; the constraints of ``W`` hold at the point up to rounding). One
+    vector pass."""
     n = x.shape[0]
-    bad = False
     if has_prev:
         for j in range(n):
             xj = x[j]
-            vj = ((abs(xj) - h > tol) | (abs(xj - p[j]) - u > tol) | (xj - hi[j] > tol)
-                  | (lo[j] - xj > tol))
-            bad |= vj & (fixed[j] == 0)
+            a = max(abs(xj) - h, abs(xj - p[j]) - u)
+            c = max(xj - hi[j], lo[j] - xj)
+            lv[j] = -np.inf if fixed[j] else max(a, c)
     else:
         for j in range(n):
             xj = x[j]
-            vj = (abs(xj) - h > tol) | (xj - hi[j] > tol) | (lo[j] - xj > tol)
-            bad |= vj & (fixed[j] == 0)
-    for g in range(2):
-        if gw[g] == 0 and -(h if g == 0 else u) - eg[g] > tol:
-            bad = True
-    return bad
+            c = max(xj - hi[j], lo[j] - xj)
+            lv[j] = -np.inf if fixed[j] else max(abs(xj) - h, c)
 
 
 @njit
-def _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland, tol):
+def _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland, tol, lv):
     """The constraint outside ``W`` to enter in the dual phase: ``(j, t, violation)``;
-    ``j = -1 - g`` for global ``g``; violation ``<= tol`` when the point is feasible."""
-    if not _any_violation(x, h, u, p, lo, hi, fixed, has_prev, gw, eg, tol):
-        return 0, -1, tol
+    ``j = -1 - g`` for global ``g``; violation ``<= tol`` when the point is feasible.
+    ``lv`` (n,): scratch for :func:`_leg_violation`, which bounds every leg's candidates, so
+    that only a leg above the best so far is searched."""
+    _leg_violation(x, h, u, p, lo, hi, fixed, has_prev, lv)
     n = x.shape[0]
     bj = 0
     bt = -1
     bv = tol
     for j in range(n):
-        if fixed[j]:
+        if not lv[j] > bv:
             continue
         mask = 0
         for k in range(wcnt[j]):
@@ -406,28 +403,29 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
     """The phases of :func:`solve` from the working set in ``iv`` (``cold``: from the
     crash)."""
     n = J.shape[1]
-    (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, rb, eg, xe, xh, xu, sg, g, gd,
-     work, hu) = fv
+    (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, sums, eg, xe, xh, xu, sg, g,
+     gd, work, hu) = fv
     wcnt, wl, gw, fixed, free, piv, _ = iv
     nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh,
-                          xu, sg, rb)
+                          xu, sg, sums, ALL, -1)
     if cold or not ok:
         for j in range(n):
             dx[j] = x[j]
         if not _cold(J, b, p, has_prev, fixed, wcnt, wl, gw, work, dx):
             return SINGULAR, 0
         nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe,
-                              xh, xu, sg, rb)
+                              xh, xu, sg, sums, ALL, -1)
         if not ok:
             return SINGULAR, 0
     sh = c_h
     su = c_u
     cq = _ZERO_COST  # ct is zero until the costs are shifted
-    h, u = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v, x,
+    h, u = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, sums, v, x,
                   -3, 0, eg)
     dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ct, sh, su, cq,
          y, mu, mug, g)
-    qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
+    qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p,
+                            gd)
     if qt >= 0 and not _dual_feasible(mu, mug, tol_d):
         # both infeasible: shift the costs so that this W is dual feasible (mu_i -> |mu_i|)
         cq = -1
@@ -462,7 +460,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
         bland = deg >= _BLAND_AFTER
         if bland:
             qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg,
-                                    True, tol_p)
+                                    True, tol_p, gd)
         if qj >= 0:
             s, ch, cu, _ = coef(qt, p[qj], lo[qj], hi[qj])
             ctq[0] = s
@@ -477,11 +475,12 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
             return INFEASIBLE, it
         deg = deg + 1 if step <= 1e-14 else 0
         ok, nF, nE, h, u = _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
-                                 xe, xh, xu, sg, rb, v, x, eg, ct, sh, su, cq, y, mu, mug, g,
+                                 xe, xh, xu, sg, sums, v, x, eg, ct, sh, su, cq, y, mu, mug, g,
                                  lj, lk, qj, qt)
         if not ok:
             return SINGULAR, it
-        qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p)
+        qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False,
+                                tol_p, gd)
     # ---------------------------------------------------------------- primal phase
     if cq != _ZERO_COST:
         cq = _ZERO_COST
@@ -495,7 +494,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
             return ITERATION_LIMIT, it
         it += 1
         # open constraint (oj, ok_): every other constraint of W stays active
-        dh, du = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v,
+        dh, du = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, sums, v,
                         dx, oj, ok_, eg)
         ej, et, step = _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl,
                                      gw, eg, bland)
@@ -503,7 +502,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
             return UNBOUNDED, it
         deg = deg + 1 if step <= 1e-14 else 0
         ok, nF, nE, h, u = _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv,
-                                 xe, xh, xu, sg, rb, v, x, eg, ct, c_h, c_u, cq, y, mu, mug, g,
+                                 xe, xh, xu, sg, sums, v, x, eg, ct, c_h, c_u, cq, y, mu, mug, g,
                                  oj, ok_, ej, et)
         if not ok:
             return SINGULAR, it
@@ -513,7 +512,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
 
 
 @njit
-def _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu, sg, rb, v,
+def _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu, sg, sums, v,
           x, eg, ct, ch, cu, cq, y, mu, mug, g, oj, ok_, ej, et):
     """One pivot of either phase: constraint ``ok_`` of leg ``oj`` leaves ``W``, type ``et`` of
     leg ``ej`` enters (``j < 0``: global ``-1 - j``); then ``M`` is factored again and the point
@@ -523,10 +522,10 @@ def _swap(J, b, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, 
     if not _add(wcnt, wl, gw, ej, et):
         return False, 0, 0, 0.0, 0.0
     nF, nE, ok = assemble(J, p, lo, hi, fixed, wcnt, wl, gw, free, erow, M, LU, piv, xe, xh, xu,
-                          sg, rb)
+                          sg, sums, oj, ej)
     if not ok:
         return False, nF, nE, 0.0, 0.0
-    h, u = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, rb, v, x,
+    h, u = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, sums, v, x,
                   -3, 0, eg)
     dual(J, p, lo, hi, wcnt, wl, nF, nE, free, erow, LU, piv, xh, xu, sg, v, ct, ch, cu, cq, y,
          mu, mug, g)
@@ -570,26 +569,45 @@ def _min_mu(mu, mug, wcnt, gw, fixed, bland=False, tol=0.0):
 
 
 @njit
+def _beaten(num, rate, best_step):
+    """Whether the step ``num / rate`` (``rate > 0``) is surely above ``best_step + 1e-15``,
+    so that it cannot win a ratio test (:func:`_better`): a product, with a margin far above
+    rounding, in place of the quotient."""
+    return num > (best_step + 1e-15) * (1.0 + 1e-12) * rate
+
+
+@njit
 def _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland):
     """The constraint of ``W`` to leave: first multiplier to reach zero as the entering
-    one grows. ``(j, k, step)``; ``k < 0`` when none decreases (the LP is infeasible)."""
+    one grows. ``(j, k, step)``; ``k < 0`` when none decreases (the LP is infeasible).
+    (``mu``, ``dmu`` are 0 outside ``W``.)"""
     n = wcnt.shape[0]
     bj = 0
     bk = -1
     bs = np.inf
     br = 0.0
+    m0 = mu[0]
+    d0 = dmu[0]
     for j in range(n):
-        if fixed[j]:
-            continue
-        for k in range(wcnt[j]):
-            r = dmu[k, j]
-            if r < -_PIVOT:
-                s = max(mu[k, j], 0.0) / -r
-                if _better(s, -r, bs, br, bland):
-                    bs = s
-                    br = -r
-                    bj = j
-                    bk = k
+        r = d0[j]
+        num = max(m0[j], 0.0)
+        if (r < -_PIVOT) & (not _beaten(num, -r, bs)):
+            s = num / -r
+            if _better(s, -r, bs, br, bland):
+                bs = s
+                br = -r
+                bj = j
+                bk = 0
+        if wcnt[j] > 1:
+            for k in range(1, wcnt[j]):
+                r = dmu[k, j]
+                if r < -_PIVOT:
+                    s = max(mu[k, j], 0.0) / -r
+                    if _better(s, -r, bs, br, bland):
+                        bs = s
+                        br = -r
+                        bj = j
+                        bk = k
     for g in range(2):
         if gw[g]:
             r = dmug[g]
@@ -606,7 +624,9 @@ def _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland):
 @njit
 def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland):
     """The constraint outside ``W`` that the move ``x + s dx`` reaches first:
-    ``(j, t, s)``; ``t < 0`` when none does."""
+    ``(j, t, s)``; ``t < 0`` when none does. A leg's six candidates are weighed only when one
+    of them has a rate that counts and a step that can beat the best so far (:func:`_beaten`).
+    """
     n = x.shape[0]
     bj = 0
     bt = -1
@@ -615,14 +635,51 @@ def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw,
     for j in range(n):
         if fixed[j]:
             continue
+        mask = 0
+        for k in range(wcnt[j]):
+            mask |= 1 << wl[j, k]
+        xj = x[j]
+        dj = dx[j]
+        pj = p[j]
+        hj = hi[j]
+        lj = lo[j]
+        thr = (bs + 1e-15) * (1.0 + 1e-12)
+        # rate and slack of s tau - c_h h - c_u u <= e, types 0 to 5 (module table of .kkt)
+        r0 = dj - dh
+        s0 = max(h - xj, 0.0)
+        r1 = -dj - dh
+        s1 = max(h + xj, 0.0)
+        r2 = dj - du
+        s2 = max(pj + u - xj, 0.0)
+        r3 = -dj - du
+        s3 = max(xj + u - pj, 0.0)
+        r4 = dj
+        s4 = max(hj - xj, 0.0)
+        r5 = -dj
+        s5 = max(xj - lj, 0.0)
+        c0 = (r0 > _PIVOT) & (s0 <= thr * r0) & ((mask & 1) == 0)
+        c1 = (r1 > _PIVOT) & (s1 <= thr * r1) & ((mask & 2) == 0)
+        c2 = has_prev & (r2 > _PIVOT) & (s2 <= thr * r2) & ((mask & 4) == 0)
+        c3 = has_prev & (r3 > _PIVOT) & (s3 <= thr * r3) & ((mask & 8) == 0)
+        c4 = (hj < np.inf) & (r4 > _PIVOT) & (s4 <= thr * r4) & ((mask & 16) == 0)
+        c5 = (lj > -np.inf) & (r5 > _PIVOT) & (s5 <= thr * r5) & ((mask & 32) == 0)
+        if not (c0 | c1 | c2 | c3 | c4 | c5):
+            continue
         for t in range(TYPES):
-            if not exists(t, has_prev, lo[j], hi[j]) or _in_w(wcnt, wl, j, t) >= 0:
-                continue
-            s, ch, cu, e = coef(t, p[j], lo[j], hi[j])
-            r = s * dx[j] + ch * dh + cu * du
-            if r > _PIVOT:
-                slack = e - (s * x[j] + ch * h + cu * u)
-                st = max(slack, 0.0) / r
+            if t == 0:
+                c, r, num = c0, r0, s0
+            elif t == 1:
+                c, r, num = c1, r1, s1
+            elif t == 2:
+                c, r, num = c2, r2, s2
+            elif t == 3:
+                c, r, num = c3, r3, s3
+            elif t == 4:
+                c, r, num = c4, r4, s4
+            else:
+                c, r, num = c5, r5, s5
+            if c and not _beaten(num, r, bs):
+                st = num / r
                 if _better(st, r, bs, br, bland):
                     bs = st
                     br = r
@@ -651,8 +708,10 @@ def workspace_sizes(n: int) -> tuple[int, int]:
 @njit
 def views(fbuf, n):
     """Named views of the float workspace: ``x``, ``dx``, ``ct``, ``mu``, ``dmu`` ((3, n)),
-    ``y``, ``dy``, ``v``, ``M``, ``LU``, ``erow``, ``mug``, ``dmug``, ``ctq``, ``rb``, ``eg``,
-    the primary constraints ``xe``, ``xh``, ``xu``, ``sg``, ``g = J^T y``, ``gd = J^T dy``, the
+    ``y``, ``dy``, ``v``, ``M``, ``LU``, ``erow``, ``mug``, ``dmug``, ``ctq``, ``sums`` (3, 6),
+    ``eg``,
+    the primary constraints ``xe``, ``xh``, ``xu``, ``sg``, ``g = J^T y``, ``gd`` (scratch:
+    ``J^T dy``, the legs' violations), the
     crash's ``work`` and ``hu`` (``h``, ``u``). Made once per call from Python (each view costs
     a reference count)."""
     o = n + 2
@@ -682,16 +741,16 @@ def views(fbuf, n):
     v = fbuf[o + 12 : o + 20]
     M = fbuf[o + 20 : o + 84].reshape((8, 8))
     LU = fbuf[o + 84 : o + 148].reshape((8, 8))
-    rb = fbuf[o + 148 : o + 154]
-    erow = fbuf[o + 160 : o + 166].reshape((2, 3))
-    mug = fbuf[o + 166 : o + 168]
-    dmug = fbuf[o + 168 : o + 170]
-    ctq = fbuf[o + 170 : o + 171]
-    eg = fbuf[o + 172 : o + 174]
-    work = fbuf[o + 176 : o + 240 + 6 * n]
+    sums = fbuf[o + 148 : o + 166].reshape((3, 6))
+    erow = fbuf[o + 166 : o + 172].reshape((2, 3))
+    mug = fbuf[o + 172 : o + 174]
+    dmug = fbuf[o + 174 : o + 176]
+    ctq = fbuf[o + 176 : o + 177]
+    eg = fbuf[o + 178 : o + 180]
+    work = fbuf[o + 184 : o + 248 + 6 * n]
     hu = fbuf[n : n + 2]
-    return (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, rb, eg, xe, xh, xu, sg,
-            g, gd, work, hu)
+    return (x, dx, ct, mu, dmu, y, dy, v, M, LU, erow, mug, dmug, ctq, sums, eg, xe, xh, xu,
+            sg, g, gd, work, hu)
 
 
 @njit
