@@ -140,8 +140,8 @@ def _say(message) -> None:
         print(f"error: {text}", file=sys.stderr, flush=True)
 
 
-_SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "cmd_cosim",
-                "cmd_bench", "cmd_study")
+_SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "cmd_capacity",
+                "cmd_cosim", "cmd_bench", "cmd_study")
 
 _NUMBER = re.compile(r"^-(\.?\d|inf|nan)", re.IGNORECASE)
 """An argument that starts like a negative number (``-3000,-3000``, ``-1e3``, ``-inf``) is a
