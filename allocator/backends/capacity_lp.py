@@ -11,8 +11,8 @@ is two 6 x 6 solves and one pass over the legs to price them. Phase 1 starts fro
 their bounds and six artificial columns; phase 2 maximises ``s`` with the artificials held at
 zero. A basis can be handed from one solve to the next (the same direction at the next sample,
 usually still optimal: no pivot); it is used when its point is feasible, and otherwise phase 1
-starts from its legs at the bounds they were at. Dantzig's rule picks the entering column, Bland's rule after
-:data:`_DEGENERATE_BLAND` degenerate pivots in a row (which terminates).
+starts from its legs at the bounds they were at. Dantzig's rule picks the entering column,
+Bland's rule after :data:`_DEGENERATE_BLAND` degenerate pivots in a row (which terminates).
 
 Every solve ends with the multipliers ``y`` of its basis, and the bound
 ``U(y) = -(y^T b + sum_j min(r_j lo_j, r_j hi_j))`` (``r = c - A^T y``) that weak duality gives
