@@ -18,7 +18,9 @@ point and for the multipliers, and makes a few passes over the legs; its cost is
   by least index (Bland's rule), under which the simplex method cannot cycle; a cap on the
   pivots ends any other failure, and the caller solves that sample by DAQP.
 * **Cold start** (first sample, a fault, a working set that is not a vertex): a crash from
-  the least-norm forces (:func:`_cold`), then the phases above.
+  the least-norm forces (:func:`_cold`), then the phases above. So does a warm start whose
+  point violates constraints at more than half of the legs (a dual pivot mends about one leg,
+  so the previous working set is far: e.g. every mutation changing sign at a reversal).
 """
 
 from __future__ import annotations
@@ -349,8 +351,9 @@ def solve(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, warm_iter, tol_p,
     ``lo == hi`` fixes a leg, e.g. a passive one); ``p``: previous forces (ignored unless
     ``has_prev``); ``fv``, ``iv``: the :func:`views` and :func:`iviews` of the workspace of
     :func:`workspace_sizes` (made once by the caller), which keeps ``W`` from one call to the
-    next. A warm start that needs more than ``warm_iter`` pivots
-    starts again from the crash (at most ``max_iter`` pivots). On return ``x`` holds the
+    next. A warm start that needs more than ``warm_iter`` pivots, or whose point violates
+    constraints at more than half of the legs that are not fixed, starts again from the crash
+    (at most ``max_iter`` pivots). On return ``x`` holds the
     forces, ``hu`` ``h`` and ``u``, and ``y``, ``mu``, ``mug`` the multipliers (with
     ``g = J^T y``). ``J``: (6, n).
     """
@@ -426,6 +429,14 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
          y, mu, mug, g)
     qj, qt, qv = _violation(x, h, u, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, False, tol_p,
                             gd)
+    if qt >= 0 and not cold:
+        far = 0  # legs violated (gd: their largest violations) against legs in the LP
+        live = 0
+        for j in range(n):
+            far += gd[j] > tol_p
+            live += fixed[j] == 0
+        if 2 * far > live:
+            return ITERATION_LIMIT, 0  # solve() starts again from the crash
     if qt >= 0 and not _dual_feasible(mu, mug, tol_d):
         # both infeasible: shift the costs so that this W is dual feasible (mu_i -> |mu_i|)
         cq = -1
