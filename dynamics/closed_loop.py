@@ -251,11 +251,28 @@ class PlanPolicy:
         from scipy.interpolate import CubicSpline
 
         self.n = forces.shape[1]
-        self._spline = CubicSpline(np.asarray(t, float), np.asarray(forces, float), axis=0)
+        spline = CubicSpline(np.asarray(t, float), np.asarray(forces, float), axis=0)
+        self._x = spline.x
+        self._c = np.ascontiguousarray(spline.c)  # (4, T - 1, n): the cubic of each interval
+        self._plan = np.empty(self.n)
         self._alive: np.ndarray | None = None
 
+    def plan(self, t: float) -> np.ndarray:
+        """The planned forces at ``t`` [s] (n,) [N] (the workspace's array: overwritten by the
+        next call)."""
+        i = min(max(int(np.searchsorted(self._x, t, side="right")) - 1, 0), self._x.size - 2)
+        dt = t - self._x[i]
+        c = self._c
+        p = self._plan
+        np.multiply(c[0, i], dt, out=p)
+        for k in (1, 2):
+            p += c[k, i]
+            p *= dt
+        p += c[3, i]
+        return p
+
     def __call__(self, k, t, J, w, out):
-        plan = self._spline(t)
+        plan = self.plan(t)
         if self._alive is not None:
             plan[~self._alive] = 0.0
         out[:] = plan + _solve_rows(J, w - J @ plan, self._alive)

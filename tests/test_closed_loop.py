@@ -302,3 +302,24 @@ def test_a_mutation_bound_the_loop_cannot_meet_is_relaxed_and_counted():
     assert r.policy_stats["relaxed"] > 0 and r.policy_stats["fallbacks"] == 0
     assert r.stopped is None and r.t.size == intact.t.size
     assert r.summary(intact)["failure"]["return_time_s"] < 1.0
+
+
+def test_plan_policy_follows_the_plan_and_adds_the_least_change():
+    from scipy.interpolate import CubicSpline
+
+    from dynamics.closed_loop import PlanPolicy
+
+    traj = paper_trajectory()
+    dyn = inverse_dynamics(paper_model("1x2"), traj)
+    plan = dyn.least_norm() + np.sin(traj.t)[:, None]  # any smooth plan
+    pol, ref = PlanPolicy(traj.t, plan), CubicSpline(traj.t, plan, axis=0)
+    rng = np.random.default_rng(3)
+    out = np.empty(12)
+    for t in rng.uniform(traj.t[0], traj.t[-1], 50):
+        np.testing.assert_allclose(pol.plan(t), ref(t), rtol=1e-12, atol=1e-9)
+        J = dyn.J[int(np.argmin(np.abs(traj.t - t)))]
+        w = J @ ref(t) + rng.normal(size=6)
+        pol(0, t, J, w, out)
+        np.testing.assert_allclose(J @ out, w, atol=1e-9)
+        dev = out - ref(t)
+        np.testing.assert_allclose(dev, np.linalg.pinv(J) @ (J @ dev), atol=1e-9)  # row space
