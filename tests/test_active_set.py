@@ -124,6 +124,22 @@ def test_a_leg_failing_midway_is_taken_up_by_the_others():
     assert r.gap <= 1e-9
 
 
+@pytest.mark.parametrize("bounded", [False, True])
+def test_a_reversal_restarts_from_the_crash_and_stays_optimal(bounded):
+    """Every third sample the wrench changes sign: the previous forces violate the new
+    sample's mutation rows at most legs, so the warm start gives way to the crash."""
+    n = 54
+
+    def reverse(t, J, b):
+        return J, (-b if t % 3 == 2 else b)
+
+    lim = 4000.0 if bounded else None
+    alloc, out = _against_highs(n, 500.0, 12, seed=5, lower=None if lim is None else -lim,
+                                upper=lim, modify=reverse)
+    _check(out, n)
+    assert alloc.fallbacks == 0
+
+
 def test_degenerate_samples_tied_columns_and_a_zero_column():
     def modify(t, J, b):
         J[:, 1] = J[:, 0]  # two legs with the same column: ties at every vertex
