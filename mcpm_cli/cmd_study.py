@@ -88,6 +88,9 @@ def add_parser(sub):
                    help="K [N] of the constrained form")
     f.add_argument("--only", choices=["leg", "module"], default=None,
                    help="only single-leg or only module failures")
+    f.add_argument("--capacity", action="store_true", default=None,
+                   help="also the capacity margin of every case (its smallest value over the "
+                   "trajectory [N], where, and the leg that limits it)")
     _add_common(f, "faults")
     f.set_defaults(func=run_faults)
 
@@ -363,7 +366,8 @@ def run_faults(args, out: Path) -> int:
     study = _value_error(lambda: FaultStudy(
         model, traj, lower=lower, upper=upper, methods=tuple(methods),
         w=500.0 if w is None else float(w), horizon=horizon or "trajectory",
-        max_mutation=None if K is None else float(K), kinds=kinds))
+        max_mutation=None if K is None else float(K), kinds=kinds,
+        capacity=bool(_pick(args.capacity, spec, "capacity"))))
     result = _run(f"faults {model.rows}x{model.cols}", lambda **kw: _value_error(
         lambda: run_fault_study(study, out / "cache", **kw)), args, **eng)
     code = _finish(result, out, write_fault_report)

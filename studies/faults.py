@@ -21,7 +21,12 @@ For each case (one row, :func:`solve_fault_case`):
   HiGHS LP (:func:`allocator.feasibility.least_bound_violation`);
 * on request the penalty form (``penalty_*``) and the constrained form (``constrained_*``),
   solved within the bounds when the case is feasible; their status says ``infeasible`` when
-  the bounds (or ``U_t <= K``) cannot be met.
+  the bounds (or ``U_t <= K``) cannot be met;
+* on request (``capacity=True``, finite bounds) the capacity margin
+  (:func:`allocator.capacity.capacity_margin`, the model's moment scale as the characteristic
+  length): ``margin_N``, the smallest over the trajectory (negative where the case is
+  infeasible), at ``margin_sample``, and the leg whose rating limits it most,
+  ``margin_binding``.
 """
 
 from __future__ import annotations
@@ -94,6 +99,8 @@ class FaultStudy:
     kinds : tuple of str
         Which failures: ``"leg"``, ``"module"`` (both by default); the intact case ``none``
         is always solved.
+    capacity : bool
+        Also the capacity margin of every case (needs finite bounds).
     settings : allocator.Settings, optional
         Default: ``Settings(parallel_stages=False)``, one thread per case.
     """
@@ -107,6 +114,7 @@ class FaultStudy:
     horizon: str = "trajectory"
     max_mutation: float | None = None
     kinds: tuple[str, ...] = ("leg", "module")
+    capacity: bool = False
     settings: object = None
 
     def __post_init__(self):
@@ -144,6 +152,7 @@ class _Shared:
     horizon: str
     max_mutation: float | None
     settings: object
+    moment_length: float | None = None  # the capacity's characteristic length (None: off)
 
 
 @dataclass(frozen=True)
@@ -199,6 +208,10 @@ def _leg_bound(value, n: int, name: str) -> np.ndarray | None:
     if arr.shape != (n,) or np.isnan(arr).any():
         raise ValueError(f"{name}: expected a number or {n} numbers (one per leg)")
     return arr
+
+
+CAPACITY_COLUMNS = ("margin_N", "margin_sample", "margin_binding")
+"""The capacity columns of a study with ``capacity=True``."""
 
 
 def _method_columns(methods) -> list[str]:
@@ -314,6 +327,15 @@ def solve_fault_case(case: FaultCase, shared: _Shared) -> dict:
            "first_infeasible_sample": None if feasible else int(bad[0]) + 1,
            "least_violation_N": 0.0 if feasible else float(viol.max()),
            "H_N": H, "U_N": U, "most_loaded": leg, "peak_sample": t_peak}
+    if shared.moment_length is not None:
+        from allocator.capacity import capacity_margin
+
+        cap = capacity_margin(shared.J, shared.b, shared.lower, shared.upper,
+                              moment_length=shared.moment_length, passive=case.failed)
+        w = cap.worst
+        row.update({"margin_N": float(cap.margin[w]), "margin_sample": w + 1,
+                    "margin_binding": (shared.labels[int(np.argmax(cap.sensitivity[w]))]
+                                       if cap.binding[w].any() else None)})
     for m in shared.methods:
         if m == "minmax":
             continue
@@ -339,7 +361,9 @@ def _inputs(study: FaultStudy, dyn, lower, upper) -> dict:
             "horizon": study.horizon if "penalty" in study.methods else None,
             "max_mutation": None if "constrained" not in study.methods
             else float(study.max_mutation),
-            "settings": settings_dict(study.settings)}
+            "settings": settings_dict(study.settings),
+            **({"capacity": {"moment_length": float(study.model.moment_scale)}}
+               if study.capacity else {})}
 
 
 def _worst(rows, kind: str) -> dict | None:
@@ -379,10 +403,14 @@ def run_fault_study(study: FaultStudy, cache_dir: str | os.PathLike | None = Non
     upper = _leg_bound(study.upper, n, "upper")
     if lower is not None and upper is not None and (lower > upper).any():
         raise ValueError("lower: a lower bound exceeds its upper bound")
+    if study.capacity and not (lower is not None and upper is not None
+                               and np.isfinite(lower).all() and np.isfinite(upper).all()):
+        raise ValueError("capacity: the capacity margin needs finite lower and upper bounds")
     shared = _Shared(dyn.J, dyn.b, tuple(dyn.labels), lower, upper, study.methods,
                      float(study.w), study.horizon,
                      None if study.max_mutation is None else float(study.max_mutation),
-                     study.settings)
+                     study.settings,
+                     float(study.model.moment_scale) if study.capacity else None)
     common = _inputs(study, dyn, lower, upper)
     cases = fault_cases(study.model, study.kinds)
     tasks = []
@@ -393,7 +421,8 @@ def run_fault_study(study: FaultStudy, cache_dir: str | os.PathLike | None = Non
     report = run_cases(tasks, solve_fault_case, shared, cache_dir=cache_dir,
                        scheduler=scheduler, client=client, n_workers=n_workers, limit=limit,
                        progress=progress, verbose=verbose, connect_timeout=connect_timeout)
-    columns = (*FAULT_COLUMNS, *_method_columns(study.methods), "status", "error")
+    columns = (*FAULT_COLUMNS, *(CAPACITY_COLUMNS if study.capacity else ()),
+               *_method_columns(study.methods), "status", "error")
     rows = []
     for c, out in zip(cases, report.outcomes, strict=True):
         base = {"case": c.label, "kind": c.kind, "failed": c.name,

@@ -15,6 +15,7 @@ relative to the study file's folder. docs/studies.md has an example::
     horizon = "trajectory"          # penalty horizon: trajectory or step
     max_mutation = 3.0              # K [N] of the constrained form
     kinds = ["leg", "module"]       # which failures
+    capacity = true                 # also each case's capacity margin
 
     [sizing]
     config = "model.toml"
@@ -80,6 +81,7 @@ SCHEMA = {
         "horizon": (lambda v: v in ("trajectory", "step"), "\"trajectory\" or \"step\""),
         "max_mutation": (lambda v: _num(v) and v > 0, "a number > 0 [N]"),
         "kinds": (_list_of(lambda x: x in ("leg", "module")), "a list of \"leg\", \"module\""),
+        "capacity": (lambda v: isinstance(v, bool), "true or false"),
     },
     "sizing": {
         "config": _PATH, "trajectory": _PATH, "samples": (_pos_int, "an integer >= 2"),

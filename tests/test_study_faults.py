@@ -204,3 +204,24 @@ def test_cli_does_not_import_dask_to_start():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_capacity_columns_are_the_margin_of_each_failure(client):
+    """With capacity=True each row carries the smallest capacity margin of its case, as
+    capacity_margin with the failed legs passive gives it."""
+    from allocator.capacity import capacity_margin
+
+    model, traj = small_model("1x2"), small_trajectory(40)
+    study = FaultStudy(model, traj, lower=-BOUND, upper=BOUND, kinds=("module",),
+                       capacity=True)
+    res = run_fault_study(study, None, client=client)
+    assert "margin_N" in res.columns
+    dyn = inverse_dynamics(model, traj)
+    for case, row in zip(fault_cases(model, ("module",)), res.rows, strict=True):
+        cap = capacity_margin(dyn.J, dyn.b, -BOUND, BOUND, moment_length=model.moment_scale,
+                              passive=case.failed)
+        assert row["margin_N"] == pytest.approx(cap.margin.min(), rel=1e-12)
+        assert row["margin_sample"] == cap.worst + 1
+    assert res.rows[1]["margin_N"] < res.rows[0]["margin_N"]  # a module fails: less margin
+    with pytest.raises(ValueError, match="finite lower and upper bounds"):
+        run_fault_study(FaultStudy(model, traj, capacity=True), None, client=client)
