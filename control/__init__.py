@@ -1,5 +1,5 @@
 """The allocator inside the machine's controller: closed-loop co-simulation with every
-allocation method.
+allocation method, and the fastest move the actuators allow.
 
 * :mod:`control.policies` -- the allocation methods as per-tick policies of
   :func:`dynamics.closed_loop.closed_loop`: least norm, min-max, the paper's penalty step, the
@@ -8,7 +8,9 @@ allocation method.
   (:func:`make_policy`);
 * :mod:`control.compare` -- the comparison over methods and actuator conditions (ideal, lag,
   lag with spread, a leg failure) and the spread sweep (:func:`run_comparison`);
-* :mod:`control.report` -- its table, data and figures (:func:`write_comparison`).
+* :mod:`control.report` -- its table, data and figures (:func:`write_comparison`);
+* :mod:`control.fastest` -- the fastest move along a trajectory's path within the force
+  bounds (TOPP-RA with the leg forces as LP variables) and its checks.
 
 The package uses :mod:`allocator` and :mod:`dynamics` (MuJoCo, imported on first use) and never
 the command line; ``docs/validation.md`` ("Closed loop") describes what it measures.

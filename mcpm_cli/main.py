@@ -141,7 +141,7 @@ def _say(message) -> None:
 
 
 _SUBCOMMANDS = ("cmd_model", "cmd_trajectory", "cmd_allocate", "cmd_search_w", "cmd_capacity",
-                "cmd_cosim", "cmd_bench", "cmd_study")
+                "cmd_plan", "cmd_cosim", "cmd_bench", "cmd_study")
 
 _NUMBER = re.compile(r"^-(\.?\d|inf|nan)", re.IGNORECASE)
 """An argument that starts like a negative number (``-3000,-3000``, ``-1e3``, ``-inf``) is a

@@ -100,3 +100,29 @@ def test_agrees_with_toppra_on_the_zonotope_facets():
     theirs = grid_times(np.linspace(0, 1, N + 1), sd**2)[-1]
     assert mine.duration == pytest.approx(theirs, rel=1e-6)
     np.testing.assert_allclose(mine.move.x, sd**2, rtol=0, atol=1e-5 * mine.move.x.max())
+
+
+def test_mcpm_plan_fastest_writes_a_trajectory_that_allocates(tmp_path, capfd):
+    import json
+
+    from _cli import one_error_line, run
+
+    from dynamics import read_trajectory_csv
+
+    out = tmp_path / "plan"
+    code, stdout, _ = run(["plan", "--fastest", "--grid", "40", "--out", str(out)], capfd)
+    assert code == 0 and "fastest  " in stdout
+    s = json.loads((out / "fastest.json").read_text())
+    ref = fastest_move(paper_model("1x2"), paper_trajectory(), -3000.0, 3000.0, grid=40)
+    assert s["duration_s"] == pytest.approx(ref.duration, rel=1e-12)
+    tr = read_trajectory_csv(out / "fastest.csv")
+    assert len(tr) == 41 and tr.t[-1] == pytest.approx(ref.duration)
+    code, _, _ = run(["allocate", "--trajectory", str(out / "fastest.csv"), "--method",
+                      "minmax", "--lower", "-3000", "--upper", "3000", "--out",
+                      str(tmp_path / "f.csv"), "--quiet"], capfd)
+    assert code == 0
+    for argv, message in ((["--upper", "inf"], "--upper: the fastest move needs finite"),
+                          (["--lower", "10", "--upper", "10"], "--lower is not below --upper")):
+        code, stdout, err = run(["plan", "--fastest", *argv, "--out", str(tmp_path / "x")],
+                                capfd)
+        assert code == 2 and message in one_error_line(err) and not (tmp_path / "x").exists()
