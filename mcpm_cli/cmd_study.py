@@ -1,4 +1,5 @@
-"""``mcpm study faults|sizing``: studies over many exact solves, on Dask (docs/studies.md).
+"""``mcpm study faults|sizing|workspace``: studies over many exact solves, on Dask
+(docs/studies.md).
 
 Dask is imported only when a study runs (the command line's start-up time stays that of the
 other subcommands).
@@ -14,7 +15,7 @@ from pathlib import Path
 
 from .common import UsageError, check_output_dir, count, number, option_type, option_value
 
-__all__ = ["add_parser", "run_faults", "run_sizing"]
+__all__ = ["add_parser", "run_faults", "run_sizing", "run_workspace"]
 
 _CONNECT_TIMEOUT = 5.0
 """Default of ``--connect-timeout`` [s] (that of :data:`studies.cluster.CONNECT_TIMEOUT`; not
@@ -93,6 +94,31 @@ def add_parser(sub):
                    "trajectory [N], where, and the leg that limits it)")
     _add_common(f, "faults")
     f.set_defaults(func=run_faults)
+
+    ws = studies.add_parser(
+        "workspace", help="wrench-feasible workspace slice: capacity margin over a grid of "
+        "poses along two axes",
+        description="Over a grid of platform poses along two chosen axes (the others at the "
+        "home pose), whether the legs hold the static load (or a stated acceleration) within "
+        "the bounds, and the capacity margin there (the wrench box they can still add; "
+        "negative outside the wrench-feasible workspace). One case per row of the grid. "
+        "Writes workspace.csv, workspace.png and summary.json into --out DIR. " + _ENGINE_HELP)
+    ws.add_argument("--modules", metavar="MxN", help="layout, e.g. 2x2 (default: the config "
+                    "file's, else 1x2)")
+    ws.add_argument("--axes", default="x,y", metavar="A,B",
+                    help="two of x, y, z, phi_x, phi_y, phi_z (default x,y)")
+    ws.add_argument("--ranges", default=None, metavar="LO,HI,LO,HI",
+                    help="their ranges from the home pose [m or rad] (default +-0.05 each)")
+    ws.add_argument("--points", default="21,21", metavar="P,Q",
+                    help="grid points along each (default 21,21)")
+    ws.add_argument("--acceleration", default=None, metavar="6 VALUES",
+                    help="platform acceleration at every pose, comma-separated [m/s², "
+                    "rad/s²] (default 0: the static load)")
+    ws.add_argument("--lower", default="-3000", help="lower force bound [N], scalar or per "
+                    "leg; default -3000")
+    ws.add_argument("--upper", default="3000", help="upper force bound [N]; default 3000")
+    _add_common(ws, "workspace")
+    ws.set_defaults(func=run_workspace)
 
     s = studies.add_parser(
         "sizing", help="layouts x payload x speed x K: min-max and constrained H against a "
@@ -419,3 +445,68 @@ def run_sizing(args, out: Path) -> int:
     result = _run("sizing", lambda **kw: run_sizing_study(study, out / "cache", **kw), args,
                   **eng)
     return _finish(result, out, write_sizing_report)
+
+
+# ----------------------------------------------------------------------------- workspace
+def _numbers(text: str, count_: int, flag: str) -> list[float]:
+    import math
+
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"{flag} {text}: expected {count_} comma-separated numbers") from None
+    if len(vals) != count_ or not all(math.isfinite(v) for v in vals):
+        raise UsageError(f"{flag} {text}: expected {count_} finite comma-separated numbers")
+    return vals
+
+
+@_study_command("workspace")
+def run_workspace(args, out: Path) -> int:
+    """``mcpm study workspace``."""
+    import numpy as np
+
+    from .common import build_model, leg_array
+
+    for name in ("trajectory", "samples", "study"):
+        if getattr(args, name, None) is not None:
+            raise UsageError(f"--{name} does not apply to study workspace")
+    eng = _engine(args, {})
+    axes = tuple(a.strip() for a in args.axes.split(","))
+    from studies.workspace import AXES, WorkspaceStudy, run_workspace_study
+
+    if len(axes) != 2 or axes[0] == axes[1] or any(a not in AXES for a in axes):
+        raise UsageError(f"--axes {args.axes}: two different ones of {', '.join(AXES)}")
+    r = _numbers(args.ranges, 4, "--ranges") if args.ranges else [-0.05, 0.05, -0.05, 0.05]
+    if not (r[0] < r[1] and r[2] < r[3]):
+        raise UsageError(f"--ranges {args.ranges}: each range needs LO < HI")
+    pts = _numbers(args.points, 2, "--points")
+    if any(p < 2 or p != int(p) or p > 1000 for p in pts):
+        raise UsageError(f"--points {args.points}: two integers from 2 to 1000")
+    acc = _numbers(args.acceleration, 6, "--acceleration") if args.acceleration else None
+    model = build_model(args)
+    n = model.n_legs
+    lo, hi = (np.broadcast_to(np.asarray(leg_array(t, n, k), float), (n,)).copy()
+              for t, k in ((args.lower, "lower"), (args.upper, "upper")))
+    for flag, v in (("--lower", lo), ("--upper", hi)):
+        if not np.isfinite(v).all():
+            raise UsageError(f"{flag}: the capacity margin needs finite force bounds")
+    if np.any(lo > hi):
+        raise UsageError("--lower is above --upper for a leg")
+    from studies.report import write_workspace_report
+
+    study = WorkspaceStudy(model, axes, ((r[0], r[1]), (r[2], r[3])),
+                           (int(pts[0]), int(pts[1])), lo, hi, acceleration=acc)
+    result = _run(f"workspace {model.rows}x{model.cols}", lambda **kw: _value_error(
+        lambda: run_workspace_study(study, out / "cache", **kw)), args, **eng)
+    e = result.engine
+    if not e.complete:
+        missing = sum(1 for o in e.outcomes if o is None)
+        print(f"stopped after {e.computed} computed rows ({e.cached} from the cache); "
+              f"{missing} to go: rerun the same command to resume", file=sys.stderr)
+        return 0
+    for p in write_workspace_report(result, out):
+        print(f"wrote    {p}", file=sys.stderr)
+    print(f"workspace {int(result.reachable.sum())} of {result.margin.size} poses reachable, "
+          f"{int(result.feasible.sum())} within the bounds; rows: {e.computed} computed on "
+          f"{e.n_workers} workers in {e.wall_time:.1f} s, {e.cached} from the cache")
+    return 1 if e.failed else 0

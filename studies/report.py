@@ -14,11 +14,13 @@ import math
 import os
 import tempfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-__all__ = ["csv_text", "markdown_table", "fault_figure", "sizing_figures", "write_fault_report",
-           "write_sizing_report", "FAULT_FILES", "SIZING_FILES"]
+__all__ = ["csv_text", "markdown_table", "fault_figure", "sizing_figures", "workspace_figure",
+           "write_fault_report", "write_sizing_report", "write_workspace_report", "FAULT_FILES",
+           "SIZING_FILES", "WORKSPACE_FILES"]
 
 FAULT_FILES = ("faults.csv", "faults.md", "faults.png", "summary.json")
 """What :func:`write_fault_report` writes."""
@@ -385,3 +387,64 @@ def write_sizing_report(result, out_dir) -> list[Path]:
         "sizing_peak.png": figures("peak"),
         "summary.json": _summary_json(result, {"study": "sizing",
                                                "rating_N": result.study.rating})})
+
+
+# ----------------------------------------------------------------------------- workspace
+WORKSPACE_FILES = ("workspace.csv", "workspace.png", "summary.json")
+"""What :func:`write_workspace_report` writes."""
+
+
+def _workspace_units(axis: str) -> tuple[float, str]:
+    return (1e3, "mm") if axis in ("x", "y", "z") else (1e3, "mrad")
+
+
+def workspace_figure(result, path) -> None:
+    """The capacity margin over the slice (colour), the boundary of the wrench-feasible
+    workspace (margin 0, black), unreachable poses in grey."""
+    plt = _pyplot()
+    st = result.study
+    (fu, uu), (fv, uv) = (_workspace_units(a) for a in st.axes)
+    fig, ax = plt.subplots(figsize=(6.4, 5))
+    m = np.ma.masked_invalid(result.margin.T)
+    ax.set_facecolor("0.8")
+    im = ax.pcolormesh(result.u * fu, result.v * fv, m, shading="auto", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="capacity margin [N]")
+    if np.nanmin(result.margin) < 0 < np.nanmax(result.margin):
+        ax.contour(result.u * fu, result.v * fv, m, levels=[0.0], colors="k", linewidths=1.2)
+    ax.set_xlabel(f"{st.axes[0]} from the base pose [{uu}]")
+    ax.set_ylabel(f"{st.axes[1]} from the base pose [{uv}]")
+    acc = "static load" if not np.any(st.acceleration) else "acceleration " + ", ".join(
+        f"{a:g}" for a in st.acceleration)
+    ax.set_title(f"{st.model.rows} x {st.model.cols}: wrench-feasible slice ({acc}); black: "
+                 "margin 0, grey: unreachable", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_workspace_report(result, out_dir) -> list[Path]:
+    """``workspace.csv`` (one row per pose), ``workspace.png`` and ``summary.json``."""
+    st = result.study
+    rows = []
+    for i, u in enumerate(result.u):
+        for j, v in enumerate(result.v):
+            m = result.margin[i, j]
+            rows.append({st.axes[0]: float(u), st.axes[1]: float(v),
+                         "reachable": bool(result.reachable[i, j]),
+                         "margin_N": None if not np.isfinite(m) else float(m),
+                         "feasible": bool(result.feasible[i, j])})
+    cols = (st.axes[0], st.axes[1], "reachable", "margin_N", "feasible")
+    ok = np.isfinite(result.margin)
+    extra = {"study": "workspace", "axes": list(st.axes),
+             "ranges": [list(map(float, r)) for r in st.ranges],
+             "points": [int(p) for p in st.points],
+             "pose": [float(x) for x in st.pose],
+             "acceleration": [float(x) for x in st.acceleration],
+             "reachable": int(result.reachable.sum()), "feasible": int(result.feasible.sum()),
+             "min_margin_N": float(np.min(result.margin[ok])) if ok.any() else None,
+             "max_margin_N": float(np.max(result.margin[ok])) if ok.any() else None}
+    return _atomic_set(Path(out_dir), {
+        "workspace.csv": csv_text(cols, rows),
+        "workspace.png": lambda p: workspace_figure(result, p),
+        "summary.json": _summary_json(SimpleNamespace(rows=rows, engine=result.engine),
+                                      extra)})
