@@ -508,7 +508,7 @@ def _run(J, b, lo, hi, p, has_prev, c_h, c_u, cold, max_iter, tol_p, tol_d, fv, 
         dh, du = primal(J, b, p, lo, hi, wl, nF, nE, free, erow, LU, piv, xe, xh, xu, sg, sums, v,
                         dx, oj, ok_, eg)
         ej, et, step = _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl,
-                                     gw, eg, bland)
+                                     gw, eg, bland, gd)
         if et < 0:
             return UNBOUNDED, it
         deg = deg + 1 if step <= 1e-14 else 0
@@ -633,18 +633,43 @@ def _dual_ratio(mu, dmu, mug, dmug, wcnt, gw, fixed, bland):
 
 
 @njit
-def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland):
+def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw, eg, bland,
+                  lm):
     """The constraint outside ``W`` that the move ``x + s dx`` reaches first:
-    ``(j, t, s)``; ``t < 0`` when none does. A leg's six candidates are weighed only when one
-    of them has a rate that counts and a step that can beat the best so far (:func:`_beaten`).
-    """
+    ``(j, t, s)``; ``t < 0`` when none does. ``lm`` (n,): scratch for each leg's least step
+    over its six constraints (those of ``W`` too, whose rates vanish), one vector pass; only a
+    leg whose least step can beat the best so far is weighed, and of its candidates only
+    those whose step can (:func:`_beaten`)."""
     n = x.shape[0]
+    big = np.inf
+    for j in range(n):
+        xj = x[j]
+        dj = dx[j]
+        pj = p[j]
+        # rate and slack of s tau - c_h h - c_u u <= e, types 0 to 5 (module table of .kkt)
+        r0 = dj - dh
+        r1 = -dj - dh
+        r4 = dj
+        r5 = -dj
+        a0 = max(h - xj, 0.0) / r0 if r0 > _PIVOT else big
+        a1 = max(h + xj, 0.0) / r1 if r1 > _PIVOT else big
+        a4 = max(hi[j] - xj, 0.0) / r4 if r4 > _PIVOT else big
+        a5 = max(xj - lo[j], 0.0) / r5 if r5 > _PIVOT else big
+        least = min(min(a0, a1), min(a4, a5))
+        if has_prev:
+            r2 = dj - du
+            r3 = -dj - du
+            a2 = max(pj + u - xj, 0.0) / r2 if r2 > _PIVOT else big
+            a3 = max(xj + u - pj, 0.0) / r3 if r3 > _PIVOT else big
+            least = min(least, min(a2, a3))
+        lm[j] = big if fixed[j] else least
     bj = 0
     bt = -1
     bs = np.inf
     br = 0.0
     for j in range(n):
-        if fixed[j]:
+        thr = (bs + 1e-15) * (1.0 + 1e-12)
+        if fixed[j] or not lm[j] <= thr:
             continue
         mask = 0
         for k in range(wcnt[j]):
@@ -654,8 +679,6 @@ def _primal_ratio(x, h, u, dx, dh, du, p, lo, hi, fixed, has_prev, wcnt, wl, gw,
         pj = p[j]
         hj = hi[j]
         lj = lo[j]
-        thr = (bs + 1e-15) * (1.0 + 1e-12)
-        # rate and slack of s tau - c_h h - c_u u <= e, types 0 to 5 (module table of .kkt)
         r0 = dj - dh
         s0 = max(h - xj, 0.0)
         r1 = -dj - dh
