@@ -23,7 +23,7 @@ CAPACITY_FILES = ("capacity.csv", "capacity.json", "fig_capacity.png")
 
 
 def add_parser(subparsers):
-    from .common import add_model_arguments, number
+    from .common import add_model_arguments, option_type
 
     p = subparsers.add_parser("capacity", help="capacity margin along a trajectory: the "
                               "wrench the legs can still add within their bounds",
@@ -33,7 +33,7 @@ def add_parser(subparsers):
                    help="lower force bound [N], a value or one per leg (default -3000)")
     p.add_argument("--upper", default="3000", metavar="N",
                    help="upper force bound [N] (default 3000)")
-    p.add_argument("--moment-length", type=number(0.0, strict=True), default=None,
+    p.add_argument("--moment-length", type=option_type("--moment-length"), default=None,
                    metavar="L", help="characteristic length [m]: a moment of L N·m weighs as "
                    "a force of 1 N (default: the model's moment scale, 0.5 m)")
     p.add_argument("--passive", metavar="LEGS", help="failed legs (force zero): labels or "

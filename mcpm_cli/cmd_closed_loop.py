@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import UsageError, check_output_dir, error, input_files, leg_array, number
+from .common import UsageError, check_output_dir, error, input_files, leg_array, option_type
 
 __all__ = ["add_closed_loop_arguments", "run_closed_loop", "CLOSED_LOOP_OPTIONS"]
 
@@ -46,34 +46,34 @@ def add_closed_loop_arguments(parser) -> None:
     g = parser.add_argument_group("closed loop (--closed-loop)")
     g.add_argument("--closed-loop", action="store_true", help="every leg force-driven under "
                    "pose feedback, the allocator called at every control tick")
-    g.add_argument("--control-rate", type=number(0.0, strict=True), metavar="HZ",
+    g.add_argument("--control-rate", type=option_type("--control-rate"), metavar="HZ",
                    help="control rate [Hz] (default 1000); a whole number of --timestep")
-    g.add_argument("--bandwidth", type=number(0.0, strict=True), metavar="HZ",
+    g.add_argument("--bandwidth", type=option_type("--bandwidth"), metavar="HZ",
                    help="closed-loop bandwidth [Hz] (default 10)")
     g.add_argument("--no-integral", action="store_true", help="PD only (no integral term)")
-    g.add_argument("--lag", type=number(0.0), metavar="S",
+    g.add_argument("--lag", type=option_type("--lag"), metavar="S",
                    help="actuator time constant [s] (default 0.005; 0: ideal actuators)")
-    g.add_argument("--lag-spread", type=number(0.0, high=1.0, high_strict=True),
+    g.add_argument("--lag-spread", type=option_type("--lag-spread"),
                    metavar="F", help="relative per-leg spread of the lag, uniform in +-F "
                    "(default 0.1)")
-    g.add_argument("--actuator-seed", type=number(0.0), metavar="S",
+    g.add_argument("--actuator-seed", type=option_type("--actuator-seed"), metavar="S",
                    help="seed of the spread and the noise (default 0)")
-    g.add_argument("--force-noise", type=number(0.0), metavar="N",
+    g.add_argument("--force-noise", type=option_type("--force-noise"), metavar="N",
                    help="standard deviation of a white force noise per tick [N] (default 0)")
-    g.add_argument("--force-limit", type=number(0.0, strict=True), metavar="N",
+    g.add_argument("--force-limit", type=option_type("--force-limit"), metavar="N",
                    help="actuators deliver at most +-N [N] (default: no limit)")
     g.add_argument("--lower", metavar="N", help="allocator's lower force bound [N] (a value "
                    "or one per leg; default none)")
     g.add_argument("--upper", metavar="N", help="allocator's upper force bound [N]")
     g.add_argument("--fail-leg", metavar="LEG", help="leg that fails: its label (f11_1) or "
                    "index from 0")
-    g.add_argument("--fail-time", type=number(), metavar="S",
+    g.add_argument("--fail-time", type=option_type("--fail-time"), metavar="S",
                    help="when it fails [s] (trajectory time; default halfway)")
-    g.add_argument("--detection-delay", type=number(0.0), metavar="S",
+    g.add_argument("--detection-delay", type=option_type("--detection-delay"), metavar="S",
                    help="delay before the allocator drops the failed leg [s] (default 0.01)")
     g.add_argument("--no-reallocate", action="store_true",
                    help="never drop the failed leg")
-    g.add_argument("--duration", type=number(0.0, strict=True), metavar="S",
+    g.add_argument("--duration", type=option_type("--duration"), metavar="S",
                    help="simulate this long from the first sample [s] (default: all)")
     g.add_argument("--compare", action="store_true", help="every method under every "
                    "actuator condition (ideal, lag, lag with spread, a leg failure), and a "
@@ -150,7 +150,7 @@ def _settings(args, traj):
     limit = args.force_limit
     actuators = Actuators(time_constant=5e-3 if args.lag is None else args.lag,
                           spread=0.1 if args.lag_spread is None else args.lag_spread,
-                          seed=0 if args.actuator_seed is None else int(args.actuator_seed),
+                          seed=0 if args.actuator_seed is None else args.actuator_seed,
                           noise=0.0 if args.force_noise is None else args.force_noise,
                           lower=None if limit is None else -limit,
                           upper=None if limit is None else limit)

@@ -23,7 +23,7 @@ PLAN_FILES = ("fastest.csv", "fastest.json", "fig_fastest.png")
 
 
 def add_parser(subparsers):
-    from .common import add_model_arguments, count
+    from .common import add_model_arguments, option_type
 
     p = subparsers.add_parser("plan", help="the fastest move along a trajectory's path within "
                               "the force bounds (TOPP-RA)",
@@ -35,7 +35,7 @@ def add_parser(subparsers):
                    help="lower force bound [N], a value or one per leg (default -3000)")
     p.add_argument("--upper", default="3000", metavar="N",
                    help="upper force bound [N] (default 3000)")
-    p.add_argument("--grid", type=count(2, high=100_000), default=200, metavar="N",
+    p.add_argument("--grid", type=option_type("--grid"), default=200, metavar="N",
                    help="intervals of the path grid (default 200)")
     p.add_argument("--out", default="mcpm-plan", metavar="DIR",
                    help="output folder, created if missing (default: ./mcpm-plan)")

@@ -112,6 +112,18 @@ OPTION_TYPES = {
     "--iterations": count(1, high=PSO_ITERATIONS_MAX),
     "--timestep": number(TIMESTEP_RANGE[0], high=TIMESTEP_RANGE[1]),
     "--drift": number(0.0, strict=True),
+    "--control-rate": number(0.0, strict=True),
+    "--bandwidth": number(0.0, strict=True),
+    "--lag": number(0.0),
+    "--lag-spread": number(0.0, high=1.0, high_strict=True),
+    "--actuator-seed": count(0),
+    "--force-noise": number(0.0),
+    "--force-limit": number(0.0, strict=True),
+    "--fail-time": number(),
+    "--detection-delay": number(0.0),
+    "--duration": number(0.0, strict=True),
+    "--moment-length": number(0.0, strict=True),
+    "--grid": count(2, high=100_000),
 }
 """The one range of each numeric option, the same on every command that has it: the
 ``argparse`` type to give it (:func:`option_type`). ``--w`` and ``--w-max`` end at
