@@ -448,7 +448,7 @@ def run_sizing(args, out: Path) -> int:
 
 
 # ----------------------------------------------------------------------------- workspace
-def _numbers(text: str, count_: int, flag: str) -> list[float]:
+def _fixed_numbers(text: str, count_: int, flag: str) -> list[float]:
     import math
 
     try:
@@ -476,13 +476,13 @@ def run_workspace(args, out: Path) -> int:
 
     if len(axes) != 2 or axes[0] == axes[1] or any(a not in AXES for a in axes):
         raise UsageError(f"--axes {args.axes}: two different ones of {', '.join(AXES)}")
-    r = _numbers(args.ranges, 4, "--ranges") if args.ranges else [-0.05, 0.05, -0.05, 0.05]
+    r = _fixed_numbers(args.ranges, 4, "--ranges") if args.ranges else [-0.05, 0.05, -0.05, 0.05]
     if not (r[0] < r[1] and r[2] < r[3]):
         raise UsageError(f"--ranges {args.ranges}: each range needs LO < HI")
-    pts = _numbers(args.points, 2, "--points")
+    pts = _fixed_numbers(args.points, 2, "--points")
     if any(p < 2 or p != int(p) or p > 1000 for p in pts):
         raise UsageError(f"--points {args.points}: two integers from 2 to 1000")
-    acc = _numbers(args.acceleration, 6, "--acceleration") if args.acceleration else None
+    acc = _fixed_numbers(args.acceleration, 6, "--acceleration") if args.acceleration else None
     model = build_model(args)
     n = model.n_legs
     lo, hi = (np.broadcast_to(np.asarray(leg_array(t, n, k), float), (n,)).copy()
