@@ -31,10 +31,13 @@ class FastestResult:
     move : allocator.fastest.FastestMove
     trajectory : dynamics.Trajectory
         The path re-timed: samples at the grid points, from rest to rest.
+    source : dynamics.Trajectory
+        The trajectory whose path it is.
     """
 
     move: FastestMove
     trajectory: Trajectory
+    source: Trajectory
 
     @property
     def duration(self) -> float:
@@ -48,7 +51,7 @@ def fastest_move(model, traj, lower, upper, grid: int = 200) -> FastestResult:
     s = np.linspace(0.0, 1.0, grid + 1)
     J, a, b, c = path_dynamics(model, path, s)
     move = fastest_parametrisation(s, J, a, b, c, lower, upper)
-    return FastestResult(move, retime(path, s, move.x, move.u, move.t))
+    return FastestResult(move, retime(path, s, move.x, move.u, move.t), traj)
 
 
 def scaled(traj: Trajectory, factor: float) -> Trajectory:
@@ -75,3 +78,4 @@ def check_fastest(model, result: FastestResult, lower, upper, faster: float = 0.
             "gap": float(res.certificate.gap), "faster_factor": faster,
             "faster_infeasible_sample": None if infeasible_at is None else infeasible_at + 1,
             "forces": res.forces}
+

@@ -466,7 +466,8 @@ def _step_grid(t_start: float, t_samples: np.ndarray, dt: float):
 @_mujoco_warnings_logged()
 def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
                settings: CosimSettings | None = None,
-               tolerances: CosimTolerances | None = None, progress=None) -> CosimResult:
+               tolerances: CosimTolerances | None = None, progress=None,
+               between=None) -> CosimResult:
     """Drive ``model`` along ``traj`` with ``forces`` on all but six motion-driven legs.
 
     Parameters
@@ -485,6 +486,12 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
         Recorded in the result; :meth:`CosimResult.failures` checks them.
     progress : callable, optional
         ``progress(done, total)`` every sample.
+    between : object, optional
+        The motion and the forces between samples when they are known exactly and not smooth
+        (a re-timed trajectory whose acceleration jumps): ``between.motion(t)`` gives
+        ``(q, qd, qdd)`` (k, 6) and ``between.forces(t)`` the leg forces (k, n) at the
+        times ``t`` (k,). Default: a quintic Hermite through the samples and a cubic spline
+        of the forces.
 
     Returns
     -------
@@ -521,7 +528,7 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
                       solver_iterations=settings.solver_iterations)
     m = mm.m
     d = mujoco.MjData(m)
-    path = _Path(traj)
+    path = _Path(traj) if between is None else between.motion
     t_start = traj.t[0] - settings.lead
     starts, sizes, ends = _step_grid(t_start, traj.t, settings.timestep)
     # motion targets at every step start, their acceleration (a force on the heavy driver)
@@ -531,7 +538,12 @@ def cosimulate(model, traj, forces, motion_module=None, *, motion_legs=None,
     drive_vel = Ld[:, legs]
     drive_frc = settings.driver_mass * _leg_motion(model, path, starts + 0.5 * sizes)[2][:, legs]
     spline = CubicSpline(traj.t, F[:, mm.force_legs], axis=0) if mm.force_legs.size else None
-    ctrl = spline(starts + 0.5 * sizes) if spline is not None else np.zeros((starts.size, 0))
+    if spline is None:
+        ctrl = np.zeros((starts.size, 0))
+    elif between is None:
+        ctrl = spline(starts + 0.5 * sizes)
+    else:
+        ctrl = np.asarray(between.forces(starts + 0.5 * sizes))[:, mm.force_legs]
     t_first = np.array([t_start])
     _set_state(mm, d, model, leg_kinematics(model, Trajectory(t_first, *path(t_first)),
                                             check=False))

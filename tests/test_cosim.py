@@ -301,3 +301,31 @@ def test_a_diverging_simulation_is_an_error_not_a_result(tmp_path, monkeypatch, 
             cosimulate(model, traj, F)
     assert "MuJoCo: Nan, Inf or huge value" in caplog.text
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_motion_and_forces_given_between_samples_replace_the_interpolants():
+    """``between`` hands the co-simulation the motion and the forces between samples: given
+    the interpolants it would build itself, the run is the same to the last bit; given forces
+    that are wrong between samples, the motion legs see it at the next sample."""
+    from scipy.interpolate import CubicSpline
+
+    from dynamics.cosim import _Path
+
+    model, traj = paper_model("1x2"), paper_trajectory(n_samples=30)
+    F = _penalty(model, traj)
+
+    class Between:
+        motion = _Path(traj)
+        spline = CubicSpline(traj.t, F, axis=0)
+
+        def __init__(self, bias=0.0):
+            self.bias = bias
+
+        def forces(self, t):
+            return self.spline(t) + self.bias
+
+    ref = cosimulate(model, traj, F)
+    same = cosimulate(model, traj, F, between=Between())
+    np.testing.assert_array_equal(same.forces_sim, ref.forces_sim)
+    off = cosimulate(model, traj, F, between=Between(bias=50.0))
+    assert np.abs(off.force_error).max() > 100 * np.abs(ref.force_error).max()
