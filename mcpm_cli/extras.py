@@ -18,6 +18,7 @@ NEEDS: dict[str, tuple[str, tuple[str, ...]]] = {
     "cosim": ("sim", ("mujoco", "matplotlib")),
     "study faults": ("studies", ("dask", "distributed", "matplotlib")),
     "study sizing": ("studies", ("dask", "distributed", "matplotlib")),
+    "study workspace": ("studies", ("dask", "distributed", "matplotlib")),
     "bench paper": ("bench", ("mujoco", "matplotlib")),
     "bench study": ("bench", ("dask", "distributed", "matplotlib")),
 }
