@@ -49,6 +49,7 @@ from .cosim import (
     _Path,
     _set_state,
     linearisation,
+    mass_matrix,
 )
 from .errors import CosimError
 from .inverse import inverse_dynamics
@@ -284,16 +285,6 @@ class PlanPolicy:
 
 
 # ------------------------------------------------------------------ gains and stability
-def mass_matrix(model, traj, sample: int = 0) -> np.ndarray:
-    """``M = db/dqdd`` (6, 6) at a sample [kg, kg·m, kg·m²]: ``b`` is affine in ``qdd``."""
-    q, qd, qdd = traj.q[sample], traj.qd[sample], traj.qdd[sample]
-    E = np.eye(6)
-    qdds = np.concatenate([qdd + E, qdd[None]])
-    dyn = inverse_dynamics(model, Trajectory(np.arange(7.0), np.repeat(q[None], 7, 0),
-                                             np.repeat(qd[None], 7, 0), qdds), check=False)
-    return (dyn.b[:6] - dyn.b[6][None]).T
-
-
 def controller_gains(controller: Controller) -> tuple[float, float, float]:
     """``(Kp, Kd, Ki)`` [1/s², 1/s, 1/s³] of the error dynamics (see :class:`Controller`)."""
     w = 2.0 * math.pi * controller.bandwidth

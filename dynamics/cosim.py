@@ -44,6 +44,7 @@ __all__ = [
     "open_loop",
     "predicted_growth_rate",
     "linearisation",
+    "mass_matrix",
     "motion_legs_of",
 ]
 
@@ -617,14 +618,23 @@ def linearisation(model, traj, tau, sample: int = 0, h: float = 1e-6):
     tau = np.asarray(tau, dtype=float)
     q0, qd0, qdd0 = traj.q[sample], traj.qd[sample], traj.qdd[sample]
     E = np.eye(6)
-    qs = np.concatenate([q0 + h * E, q0 - h * E, np.repeat(q0[None], 7, axis=0)])
-    qdds = np.concatenate([np.repeat(qdd0[None], 12, axis=0), qdd0 + E, qdd0[None]])
-    qds = np.repeat(qd0[None], 19, axis=0)
-    dyn = inverse_dynamics(model, Trajectory(np.arange(19.0), qs, qds, qdds), check=False)
+    qs = np.concatenate([q0 + h * E, q0 - h * E])
+    dyn = inverse_dynamics(model, Trajectory(np.arange(12.0), qs, np.repeat(qd0[None], 12, 0),
+                                             np.repeat(qdd0[None], 12, 0)), check=False)
     f = np.einsum("tij,j->ti", dyn.J, tau) - dyn.b
-    K = (f[:6] - f[6:12]).T / (2 * h)
-    M = (dyn.b[12:18] - dyn.b[18][None]).T
-    return M, K
+    return mass_matrix(model, traj, sample), (f[:6] - f[6:]).T / (2 * h)
+
+
+def mass_matrix(model, traj, sample: int = 0) -> np.ndarray:
+    """``M = db/dqdd`` (6, 6) at a sample [kg, kg·m, kg·m²]: ``b`` is affine in ``qdd``."""
+    from .inverse import inverse_dynamics
+    from .trajectory import Trajectory
+
+    q, qd, qdd = traj.q[sample], traj.qd[sample], traj.qdd[sample]
+    qdds = np.concatenate([qdd + np.eye(6), qdd[None]])
+    dyn = inverse_dynamics(model, Trajectory(np.arange(7.0), np.repeat(q[None], 7, 0),
+                                             np.repeat(qd[None], 7, 0), qdds), check=False)
+    return (dyn.b[:6] - dyn.b[6][None]).T
 
 
 def predicted_growth_rate(model, traj, forces, sample: int = 0, h: float = 1e-6) -> float:

@@ -45,48 +45,27 @@ def add_parser(subparsers):
 
 
 def _passive(model, text: str | None) -> list[int]:
-    from .common import UsageError
+    from .common import leg_index
 
     if text is None:
         return []
-    labels = list(model.leg_labels)
-    out = []
-    for item in (s.strip() for s in text.split(",")):
-        if item in labels:
-            out.append(labels.index(item))
-            continue
-        try:
-            k = int(item)
-        except ValueError:
-            raise UsageError(f"--passive {item}: not a leg label (f11_1 ... {labels[-1]}) "
-                             "or an index") from None
-        if not 0 <= k < model.n_legs:
-            raise UsageError(f"--passive {item}: out of range; the {model.rows} x "
-                             f"{model.cols} layout has legs 0 to {model.n_legs - 1}")
-        out.append(k)
-    return sorted(set(out))
+    return sorted({leg_index(model, item.strip(), "--passive") for item in text.split(",")})
 
 
 def run(args) -> int:
     from allocator.capacity import capacity_margin
     from dynamics import inverse_dynamics, paper_trajectory, read_trajectory_csv
+    from dynamics.cosim_report import _png
     from dynamics.textfile import write_files
     from dynamics.trajectory import csv_writer
 
-    from .common import UsageError, build_model, check_output_dir, input_files, leg_array
+    from .common import build_model, check_output_dir, finite_leg_bounds, input_files
 
     check_output_dir(args.out, files=CAPACITY_FILES, inputs=input_files(args))
     model = build_model(args)
     traj = read_trajectory_csv(args.trajectory) if args.trajectory else paper_trajectory()
     n = model.n_legs
-    lo, hi = (np.broadcast_to(np.asarray(leg_array(text, n, name), dtype=float), (n,)).copy()
-              for text, name in ((args.lower, "lower"), (args.upper, "upper")))
-    for flag, v in (("--lower", lo), ("--upper", hi)):
-        if not np.isfinite(v).all():
-            raise UsageError(f"{flag}: the capacity needs finite force bounds")
-    if np.any(lo > hi):
-        k = int(np.argmax(lo > hi))
-        raise UsageError(f"--lower is above --upper for leg {model.leg_labels[k]}")
+    lo, hi = finite_leg_bounds(model, args.lower, args.upper, "the capacity")
     passive = _passive(model, args.passive)
     L = model.moment_scale if args.moment_length is None else args.moment_length
     dyn = inverse_dynamics(model, traj)
@@ -179,14 +158,3 @@ def _figure(t, cap, summary, model):
     fig.tight_layout()
     return fig
 
-
-def _png(fig):
-    def write(fh):
-        import matplotlib.pyplot as plt
-
-        try:
-            fig.savefig(fh, format="png", dpi=110)
-        finally:
-            plt.close(fig)
-
-    return write

@@ -25,7 +25,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import UsageError, check_output_dir, error, input_files, leg_array, option_type
+from .common import (
+    UsageError,
+    check_output_dir,
+    error,
+    input_files,
+    leg_array,
+    leg_index,
+    option_type,
+)
 
 __all__ = ["add_closed_loop_arguments", "run_closed_loop", "CLOSED_LOOP_OPTIONS"]
 
@@ -118,21 +126,6 @@ def check_closed_loop_options(args) -> None:
 
     check_output_dir(args.out, files=COMPARE_FILES if args.compare else CLOSED_LOOP_FILES,
                      inputs=input_files(args))
-
-
-def _leg(model, text: str) -> int:
-    labels = list(model.leg_labels)
-    if text in labels:
-        return labels.index(text)
-    try:
-        k = int(text)
-    except ValueError:
-        raise UsageError(f"--fail-leg {text}: not a leg label (f11_1 ... "
-                         f"{labels[-1]}) or an index") from None
-    if not 0 <= k < model.n_legs:
-        raise UsageError(f"--fail-leg {text}: out of range; the {model.rows} x {model.cols} "
-                         f"layout has legs 0 to {model.n_legs - 1}")
-    return k
 
 
 def _settings(args, traj):
@@ -230,7 +223,7 @@ def run_closed_loop(args) -> int:
     lower, upper = leg_array(args.lower, n, "lower"), leg_array(args.upper, n, "upper")
     bounds = {"lower": -np.inf if lower is None else lower,
               "upper": np.inf if upper is None else upper}
-    leg = None if args.fail_leg is None else _leg(model, args.fail_leg)
+    leg = None if args.fail_leg is None else leg_index(model, args.fail_leg, "--fail-leg")
     t_fail = traj.t[0] + 0.5 * span if args.fail_time is None else args.fail_time
     if (leg is not None or args.compare) and not traj.t[0] <= t_fail < traj.t[0] + span:
         raise UsageError(f"--fail-time {t_fail:g}: outside the run ({traj.t[0]:g} to "

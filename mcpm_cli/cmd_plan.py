@@ -46,23 +46,16 @@ def add_parser(subparsers):
 def run(args) -> int:
     from control.fastest import check_fastest, fastest_move
     from dynamics import paper_trajectory, read_trajectory_csv
+    from dynamics.cosim_report import _png
     from dynamics.textfile import write_files
     from dynamics.trajectory import _D1, _D2, POSE_COLUMNS, csv_writer
 
-    from .common import UsageError, build_model, check_output_dir, input_files, leg_array
+    from .common import build_model, check_output_dir, finite_leg_bounds, input_files
 
     check_output_dir(args.out, files=PLAN_FILES, inputs=input_files(args))
     model = build_model(args)
     traj = read_trajectory_csv(args.trajectory) if args.trajectory else paper_trajectory()
-    n = model.n_legs
-    lo, hi = (np.broadcast_to(np.asarray(leg_array(text, n, name), dtype=float), (n,)).copy()
-              for text, name in ((args.lower, "lower"), (args.upper, "upper")))
-    for flag, v in (("--lower", lo), ("--upper", hi)):
-        if not np.isfinite(v).all():
-            raise UsageError(f"{flag}: the fastest move needs finite force bounds")
-    if np.any(lo >= hi):
-        k = int(np.argmax(lo >= hi))
-        raise UsageError(f"--lower is not below --upper for leg {model.leg_labels[k]}")
+    lo, hi = finite_leg_bounds(model, args.lower, args.upper, "the fastest move", strict=True)
     res = fastest_move(model, traj, lo, hi, grid=args.grid)
     check = check_fastest(model, res, lo, hi)
     summary = {"duration_s": res.duration, "nominal_duration_s": float(traj.t[-1] - traj.t[0]),
@@ -114,14 +107,3 @@ def _figure(res, summary):
     fig.tight_layout()
     return fig
 
-
-def _png(fig):
-    def write(fh):
-        import matplotlib.pyplot as plt
-
-        try:
-            fig.savefig(fh, format="png", dpi=110)
-        finally:
-            plt.close(fig)
-
-    return write

@@ -313,12 +313,19 @@ def _run(desc: str, func, args, **engine):
         display.close(completed)
 
 
+def _stopped(e, what: str = "cases") -> bool:
+    """Whether the engine stopped before every case ran (``--limit``); if so, say so."""
+    if e.complete:
+        return False
+    missing = sum(1 for o in e.outcomes if o is None)
+    print(f"stopped after {e.computed} computed {what} ({e.cached} from the cache); "
+          f"{missing} to go: rerun the same command to resume", file=sys.stderr)
+    return True
+
+
 def _finish(result, out, write) -> int:
     e = result.engine
-    if not e.complete:
-        missing = sum(1 for o in e.outcomes if o is None)
-        print(f"stopped after {e.computed} computed cases ({e.cached} from the cache); "
-              f"{missing} to go: rerun the same command to resume", file=sys.stderr)
+    if _stopped(e):
         return 0
     for p in write(result, out):
         print(f"wrote    {p}", file=sys.stderr)
@@ -463,9 +470,7 @@ def _fixed_numbers(text: str, count_: int, flag: str) -> list[float]:
 @_study_command("workspace")
 def run_workspace(args, out: Path) -> int:
     """``mcpm study workspace``."""
-    import numpy as np
-
-    from .common import build_model, leg_array
+    from .common import build_model, finite_leg_bounds
 
     for name in ("trajectory", "samples", "study"):
         if getattr(args, name, None) is not None:
@@ -484,14 +489,7 @@ def run_workspace(args, out: Path) -> int:
         raise UsageError(f"--points {args.points}: two integers from 2 to 1000")
     acc = _fixed_numbers(args.acceleration, 6, "--acceleration") if args.acceleration else None
     model = build_model(args)
-    n = model.n_legs
-    lo, hi = (np.broadcast_to(np.asarray(leg_array(t, n, k), float), (n,)).copy()
-              for t, k in ((args.lower, "lower"), (args.upper, "upper")))
-    for flag, v in (("--lower", lo), ("--upper", hi)):
-        if not np.isfinite(v).all():
-            raise UsageError(f"{flag}: the capacity margin needs finite force bounds")
-    if np.any(lo > hi):
-        raise UsageError("--lower is above --upper for a leg")
+    lo, hi = finite_leg_bounds(model, args.lower, args.upper, "the capacity margin")
     from studies.report import write_workspace_report
 
     study = WorkspaceStudy(model, axes, ((r[0], r[1]), (r[2], r[3])),
@@ -499,10 +497,7 @@ def run_workspace(args, out: Path) -> int:
     result = _run(f"workspace {model.rows}x{model.cols}", lambda **kw: _value_error(
         lambda: run_workspace_study(study, out / "cache", **kw)), args, **eng)
     e = result.engine
-    if not e.complete:
-        missing = sum(1 for o in e.outcomes if o is None)
-        print(f"stopped after {e.computed} computed rows ({e.cached} from the cache); "
-              f"{missing} to go: rerun the same command to resume", file=sys.stderr)
+    if _stopped(e, "rows"):
         return 0
     for p in write_workspace_report(result, out):
         print(f"wrote    {p}", file=sys.stderr)

@@ -533,6 +533,40 @@ def leg_array(text: str | None, n: int, name: str, positive: bool = False):
     return vals[0] if vals.size == 1 else vals
 
 
+def leg_index(model, text: str, flag: str) -> int:
+    """A leg of ``model`` named by its label (``f11_1``) or its index from 0, for the option
+    ``flag`` (:class:`UsageError` naming it otherwise)."""
+    labels = list(model.leg_labels)
+    if text in labels:
+        return labels.index(text)
+    try:
+        k = int(text)
+    except ValueError:
+        raise UsageError(f"{flag} {text}: not a leg label (f11_1 ... {labels[-1]}) or an "
+                         "index") from None
+    if not 0 <= k < model.n_legs:
+        raise UsageError(f"{flag} {text}: out of range; the {model.rows} x {model.cols} "
+                         f"layout has legs 0 to {model.n_legs - 1}")
+    return k
+
+
+def finite_leg_bounds(model, lower: str, upper: str, needs: str, strict: bool = False):
+    """``(lower, upper)`` (n,) [N] from the texts of ``--lower`` and ``--upper``
+    (:func:`leg_array`), both finite (``needs`` says what needs them: "the capacity") and
+    ``lower <= upper`` for every leg (``strict``: ``lower < upper``)."""
+    n = model.n_legs
+    lo, hi = (np.broadcast_to(np.asarray(leg_array(text, n, name), dtype=float), (n,)).copy()
+              for text, name in ((lower, "lower"), (upper, "upper")))
+    for flag, v in (("--lower", lo), ("--upper", hi)):
+        if not np.isfinite(v).all():
+            raise UsageError(f"{flag}: {needs} needs finite force bounds")
+    bad = lo >= hi if strict else lo > hi
+    if bad.any():
+        raise UsageError(f"--lower is {'not below' if strict else 'above'} --upper for leg "
+                         f"{model.leg_labels[int(np.argmax(bad))]}")
+    return lo, hi
+
+
 # ----------------------------------------------------------------------------- errors
 def exit_code(err: BaseException) -> int:
     """docs/conventions.md: 2 bad input (an output path that is not a regular file
