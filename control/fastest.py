@@ -5,6 +5,17 @@ TOPP-RA with the leg forces as LP variables (:func:`allocator.fastest.fastest_pa
 and returns the re-timed trajectory. :func:`check_fastest` allocates it exactly (min-max within
 the bounds, every sample certified) and the same path 1 % faster, which must be infeasible
 somewhere if the move is the fastest.
+
+The move's ``s''`` is constant over each grid interval and jumps at the grid points, and so do
+the accelerations and the leg forces: every grid point has a left limit (the interval that
+ends there; at rest before the start) and a right limit (the interval that starts there; at
+rest after the end), :func:`limits`. :func:`check_fastest` certifies the allocation at both.
+:func:`confirm_fastest` runs the move in the co-simulation (:func:`dynamics.cosim.cosimulate`)
+with its exact motion between grid points and an exact allocation along it
+(:class:`ExactMove`), and compares the motion legs' forces at the left limits: there the
+simulator's soft constraints have settled over the whole interval of constant ``s''``, while
+right after a jump their forces are in a transient of a few tens of constraint time
+constants (``docs/methods.md``, "The fastest move").
 """
 
 from __future__ import annotations
@@ -16,10 +27,20 @@ import numpy as np
 from allocator import AllocationProblem, InfeasibleError, allocate
 from allocator.fastest import FastestMove, fastest_parametrisation
 from dynamics import inverse_dynamics
+from dynamics.cosim import CosimSettings
 from dynamics.path import path_dynamics, path_of, retime
 from dynamics.trajectory import Trajectory
 
-__all__ = ["FastestResult", "fastest_move", "check_fastest", "scaled"]
+__all__ = ["FastestResult", "ExactMove", "FASTEST_COSIM", "fastest_move", "check_fastest",
+           "confirm_fastest", "limits", "scaled"]
+
+FASTEST_COSIM = CosimSettings(timestep=5e-6, time_constant=2e-5)
+"""Co-simulation settings for a fastest move. The constraint time constant (20 us) is short
+against the shortest grid interval (1.5 ms on Eq. (27)'s path at 2 x 2), so the transient
+after each jump of the forces has died out at the next grid point; the step is a quarter of
+it, because with a step equal to the time constant RK4's error on the constraints leaves a
+force error that grows with the square of the speed and does not shrink with the step
+(1.3e-3 of max |F| on the same path run uniformly in 0.46 s)."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +75,101 @@ def fastest_move(model, traj, lower, upper, grid: int = 200) -> FastestResult:
     return FastestResult(move, retime(path, s, move.x, move.u, move.t), traj)
 
 
+def limits(result: FastestResult) -> tuple[Trajectory, Trajectory]:
+    """The left and right limits of the move at its grid points, two trajectories with the
+    grid points as samples: the left limit takes the ``s''`` of the interval that ends there
+    (0 at the first point: at rest before the start), the right limit that of the interval
+    that starts there (0 at the last point: at rest after the end)."""
+    mv = result.move
+    path = path_of(result.source)
+    u = np.asarray(mv.u, float)
+    q, qs, qss = path(mv.s)
+    sd = np.sqrt(np.maximum(mv.x, 0.0))
+
+    def side(sdd):
+        return Trajectory(mv.t, q, qs * sd[:, None], qs * sdd[:, None] + qss * (sd**2)[:, None])
+
+    return side(np.concatenate([[0.0], u])), side(np.append(u, 0.0))
+
+
+class ExactMove:
+    """The motion of a fastest move at any time, and an exact allocation along it, for
+    :func:`dynamics.cosim.cosimulate` (``between=``).
+
+    Over interval ``i`` (``t_i <= t < t_(i+1)``), ``s = s_i + s'_i tau + u_i tau^2 / 2`` with
+    ``tau = t - t_i``; before the start the machine is at rest at ``s = 0``, after the end at
+    ``s = 1``. The forces over the interval are ``w(t) + J^+ (b - J w(t))``, where ``w`` runs
+    linearly from the right-limit allocation at ``t_i`` to the left-limit one at ``t_(i+1)``:
+    they produce the wrench exactly at every time, are continuous within each interval and
+    equal the given allocations at its ends.
+
+    Parameters
+    ----------
+    model : dynamics.MCPM
+    result : FastestResult
+    left, right : (N + 1, n) [N]
+        Allocations at the left and right limits of the grid points (:func:`limits`).
+    """
+
+    def __init__(self, model, result: FastestResult, left, right):
+        self.model, self.result = model, result
+        self.left, self.right = np.asarray(left, float), np.asarray(right, float)
+        self._path = path_of(result.source)
+        self._sd = np.sqrt(np.maximum(result.move.x, 0.0))
+
+    def _at(self, t):
+        mv = self.result.move
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        i = np.clip(np.searchsorted(mv.t, t, side="right") - 1, 0, mv.u.size - 1)
+        inside = (t >= mv.t[0]) & (t < mv.t[-1])
+        u = np.where(inside, mv.u[i], 0.0)
+        tau = np.where(inside, t - mv.t[i], 0.0)
+        sd = np.where(inside, self._sd[i] + u * tau, 0.0)
+        s = np.where(inside, mv.s[i] + self._sd[i] * tau + 0.5 * u * tau**2,
+                     np.where(t < mv.t[0], mv.s[0], mv.s[-1]))
+        return t, i, inside, s, sd, u
+
+    def motion(self, t):
+        """``(q, qd, qdd)`` (k, 6) at the times ``t`` (k,)."""
+        _, _, _, s, sd, u = self._at(t)
+        q, qs, qss = self._path(s)
+        return q, qs * sd[:, None], qs * u[:, None] + qss * (sd**2)[:, None]
+
+    def forces(self, t):
+        """Leg forces (k, n) [N] at the times ``t`` (k,)."""
+        mv = self.result.move
+        t, i, inside, _, _, _ = self._at(t)
+        q, qd, qdd = self.motion(t)
+        dyn = inverse_dynamics(self.model, Trajectory(np.arange(t.size, dtype=float), q, qd,
+                                                      qdd), check=False)
+        w = np.clip((t - mv.t[i]) / (mv.t[i + 1] - mv.t[i]), 0.0, 1.0)[:, None]
+        base = (1.0 - w) * self.right[i] + w * self.left[i + 1]
+        base[t < mv.t[0]] = self.left[0]
+        base[t >= mv.t[-1]] = self.right[-1]
+        resid = dyn.b - np.einsum("tij,tj->ti", dyn.J, base)
+        return base + np.einsum("tji,ti->tj", np.linalg.pinv(dyn.J), resid)
+
+
+def confirm_fastest(model, result: FastestResult, lower, upper, *, settings=None,
+                    tolerances=None, motion_module=None, progress=None):
+    """The fastest move in the co-simulation: min-max within the bounds at both limits of every
+    grid point (certified), the exact motion and forces between them (:class:`ExactMove`),
+    the motion legs' forces compared at the left limits (see the module docstring).
+    ``settings`` default :data:`FASTEST_COSIM`. Returns the :class:`~dynamics.cosim.CosimResult`
+    (its ``t`` the grid times)."""
+    from dynamics.cosim import cosimulate
+
+    left, right = limits(result)
+    forces = []
+    for tr in (left, right):
+        dyn = inverse_dynamics(model, tr)
+        forces.append(allocate(AllocationProblem(dyn.J, dyn.b, lower=lower, upper=upper),
+                               "minmax").forces)
+    return cosimulate(model, left, forces[0], motion_module,
+                      settings=settings or FASTEST_COSIM, tolerances=tolerances,
+                      progress=progress, between=ExactMove(model, result, *forces))
+
+
 def scaled(traj: Trajectory, factor: float) -> Trajectory:
     """``traj`` run with its times multiplied by ``factor`` (rates divided by it, accelerations
     by its square)."""
@@ -61,12 +177,19 @@ def scaled(traj: Trajectory, factor: float) -> Trajectory:
 
 
 def check_fastest(model, result: FastestResult, lower, upper, faster: float = 0.99) -> dict:
-    """Allocate the re-timed trajectory by min-max within the bounds (exact, certified), and
-    the same trajectory with its times scaled by ``faster``: the first must be feasible at
-    every sample, the second infeasible somewhere. Returns the figures."""
+    """Allocate the re-timed trajectory by min-max within the bounds (exact, certified) at both
+    limits of every grid point (:func:`limits`), and the same trajectory with its times
+    scaled by ``faster``: the first must be feasible at every sample, the second infeasible
+    somewhere. Returns the figures (``H_N`` and ``gap`` the worse of the two limits,
+    ``forces`` the allocation of :attr:`FastestResult.trajectory`)."""
     tr = result.trajectory
     dyn = inverse_dynamics(model, tr)
     res = allocate(AllocationProblem(dyn.J, dyn.b, lower=lower, upper=upper), "minmax")
+    sides = []
+    for side in limits(result):
+        dyn_s = inverse_dynamics(model, side)
+        sides.append(allocate(AllocationProblem(dyn_s.J, dyn_s.b, lower=lower, upper=upper),
+                              "minmax"))
     fast = scaled(tr, faster)
     dyn_f = inverse_dynamics(model, fast)
     try:
@@ -74,8 +197,11 @@ def check_fastest(model, result: FastestResult, lower, upper, faster: float = 0.
         infeasible_at = None
     except InfeasibleError as err:
         infeasible_at = err.sample
-    return {"duration_s": result.duration, "samples": len(tr), "H_N": float(res.H),
-            "gap": float(res.certificate.gap), "faster_factor": faster,
+    return {"duration_s": result.duration, "samples": len(tr),
+            "H_N": float(max(res.H, *(a.H for a in sides))),
+            "gap": float(max(res.certificate.gap, *(a.certificate.gap for a in sides))),
+            "H_left_N": float(sides[0].H), "H_right_N": float(sides[1].H),
+            "faster_factor": faster,
             "faster_infeasible_sample": None if infeasible_at is None else infeasible_at + 1,
             "forces": res.forces}
 

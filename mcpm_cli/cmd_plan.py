@@ -7,6 +7,12 @@ min-max allocation of the re-timed trajectory stays within the bounds at every s
 same move 1 % faster does not. Writes ``fastest.csv`` (the re-timed trajectory, the format of
 ``mcpm trajectory``: it can be allocated with ``mcpm allocate --trajectory``), ``fastest.json``
 and ``fig_fastest.png`` (the path speed against the controllable sets; needs matplotlib).
+
+With ``--cosim`` the move is also run in the co-simulation (:func:`control.fastest.confirm_fastest`:
+the exact motion and an exact allocation between grid points, the motion legs' forces
+compared with the min-max allocation at the left limit of every grid point, the tolerances of
+``mcpm cosim``); its summary goes into ``fastest.json`` and the exit code is 1 if it misses a
+tolerance.
 """
 
 from __future__ import annotations
@@ -37,6 +43,9 @@ def add_parser(subparsers):
                    help="upper force bound [N] (default 3000)")
     p.add_argument("--grid", type=option_type("--grid"), default=200, metavar="N",
                    help="intervals of the path grid (default 200)")
+    p.add_argument("--cosim", action="store_true",
+                   help="confirm the move in the MuJoCo co-simulation (5 us step, about 30 s "
+                   "on 2 x 2; needs the sim extra)")
     p.add_argument("--out", default="mcpm-plan", metavar="DIR",
                    help="output folder, created if missing (default: ./mcpm-plan)")
     p.set_defaults(func=run)
@@ -52,6 +61,15 @@ def run(args) -> int:
 
     from .common import build_model, check_output_dir, finite_leg_bounds, input_files
 
+    if args.cosim:
+        import importlib
+
+        from .extras import MissingExtraError
+
+        try:
+            importlib.import_module("mujoco")
+        except ModuleNotFoundError as err:
+            raise MissingExtraError("plan --cosim", "mujoco", "sim") from err
     check_output_dir(args.out, files=PLAN_FILES, inputs=input_files(args))
     model = build_model(args)
     traj = read_trajectory_csv(args.trajectory) if args.trajectory else paper_trajectory()
@@ -62,6 +80,14 @@ def run(args) -> int:
                "grid": args.grid, "lower_N": [float(v) for v in lo],
                "upper_N": [float(v) for v in hi],
                **{k: v for k, v in check.items() if k != "forces"}}
+    fails = None
+    if args.cosim:
+        from control.fastest import confirm_fastest
+
+        cos = confirm_fastest(model, res, lo, hi)
+        fails = cos.failures()
+        summary["cosim"] = {**cos.summary(), "compared_at": "left limits of the grid points",
+                            "passed": not fails}
     tr = res.trajectory
     header = ["t", *POSE_COLUMNS, *_D1, *_D2]
     out = Path(args.out)
@@ -78,11 +104,19 @@ def run(args) -> int:
           f"(gap {check['gap']:.1e}); 1 % faster: "
           + ("infeasible from sample " + str(check["faster_infeasible_sample"])
              if check["faster_infeasible_sample"] else "still feasible"))
+    if fails is not None:
+        c = summary["cosim"]
+        print(f"cosim    {c['samples']} grid points: position {c['max_position_error_m']:.2e} m, "
+              f"attitude {c['max_attitude_error_rad']:.2e} rad, motion-leg force "
+              f"{c['force_error_max_relative']:.2e} (RMS {c['force_error_rms_relative']:.2e}) "
+              f"of max |F|: " + ("passed" if not fails else "FAILED"))
+        for f in fails:
+            print(f"error: {f}", file=sys.stderr)
     if fig is None:
         print("note: no figure (matplotlib is not installed: pip install 'mcpm-alloc[sim]')",
               file=sys.stderr)
     print(f"wrote    {out}", file=sys.stderr)
-    return 0
+    return 1 if fails else 0
 
 
 def _figure(res, summary):
