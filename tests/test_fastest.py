@@ -126,3 +126,82 @@ def test_mcpm_plan_fastest_writes_a_trajectory_that_allocates(tmp_path, capfd):
         code, stdout, err = run(["plan", "--fastest", *argv, "--out", str(tmp_path / "x")],
                                 capfd)
         assert code == 2 and message in one_error_line(err) and not (tmp_path / "x").exists()
+
+
+def _move_1x2(grid=20, bound=3000.0):
+    from control.fastest import limits
+
+    model = paper_model("1x2")
+    res = fastest_move(model, paper_trajectory(), -bound, bound, grid=grid)
+    left, right = limits(res)
+    F = []
+    for side in (left, right):
+        dyn = inverse_dynamics(model, side)
+        F.append(dyn.least_norm())
+    return model, res, left, right, F
+
+
+def test_limits_differ_by_the_jump_of_the_path_acceleration():
+    """At a grid point the left and right limits share the pose and the rate; the
+    accelerations differ by q_s (u_(i-1) - u_i); at rest before the start and after the end."""
+    model, res, left, right, _ = _move_1x2()
+    mv = res.move
+    q, qs, _ = path_of(res.source)(mv.s)
+    np.testing.assert_array_equal(left.q, right.q)
+    np.testing.assert_array_equal(left.qd, right.qd)
+    u_left = np.concatenate([[0.0], mv.u])
+    u_right = np.append(mv.u, 0.0)
+    np.testing.assert_allclose(left.qdd - right.qdd, qs * (u_left - u_right)[:, None],
+                               rtol=1e-12, atol=1e-12)
+    assert np.abs(left.qd[[0, -1]]).max() == 0.0
+    assert np.abs(np.diff(mv.u)).max() > 1.0  # the jumps are real
+
+
+def test_exact_move_is_the_motion_and_its_forces_between_grid_points():
+    """ExactMove's rate and acceleration are the time derivatives of its pose inside each
+    interval (central differences), it meets the grid points' poses, and its forces produce
+    the wrench at any time and tend to the given allocations at both ends of an interval."""
+    from control.fastest import ExactMove
+
+    model, res, left, right, (FL, FR) = _move_1x2()
+    mv = res.move
+    ex = ExactMove(model, res, FL, FR)
+    i = np.arange(mv.u.size)
+    t = mv.t[i] + 0.37 * np.diff(mv.t)
+    h = 1e-6
+    q, qd, qdd = ex.motion(t)
+    qp, qdp, _ = ex.motion(t + h)
+    qm, qdm, _ = ex.motion(t - h)
+    np.testing.assert_allclose((qp - qm) / (2 * h), qd, rtol=0, atol=1e-6 * np.abs(qd).max())
+    np.testing.assert_allclose((qdp - qdm) / (2 * h), qdd, rtol=0,
+                               atol=1e-5 * np.abs(qdd).max())
+    np.testing.assert_allclose(ex.motion(mv.t)[0], left.q, atol=1e-12)
+    F = ex.forces(t)
+    dyn = inverse_dynamics(model, Trajectory(t, q, qd, qdd))
+    np.testing.assert_allclose(np.einsum("tij,tj->ti", dyn.J, F), dyn.b, rtol=0,
+                               atol=1e-8 * np.abs(dyn.b).max())
+    eps = 1e-9 * np.diff(mv.t)
+    np.testing.assert_allclose(ex.forces(mv.t[:-1]), FR[:-1], atol=1e-6)
+    np.testing.assert_allclose(ex.forces(mv.t[1:] - eps), FL[1:], atol=1e-3)
+    # at rest outside the move: the static allocation at the ends
+    np.testing.assert_allclose(ex.forces(np.array([-0.01])), FL[:1], atol=1e-6)
+    np.testing.assert_allclose(ex.motion(np.array([mv.t[-1] + 0.01]))[1], 0.0, atol=0)
+
+
+def test_the_cosimulation_confirms_the_move_at_the_left_limits_not_at_the_right():
+    """The simulator's soft constraints need a few tens of time constants to follow a jump of
+    the forces: at the left limits (the end of each interval of constant s'') the motion legs'
+    forces agree with the allocation within the tolerances of ``mcpm cosim``; compared right
+    after the jumps (the right limits) they do not."""
+    pytest.importorskip("mujoco")
+    from control.fastest import ExactMove
+    from dynamics.cosim import CosimSettings, cosimulate
+
+    model, res, left, right, (FL, FR) = _move_1x2(grid=8)
+    assert np.diff(res.move.t).min() > 0.02  # long intervals: 200 time constants
+    settings = CosimSettings(timestep=2.5e-5, time_constant=1e-4)
+    ex = ExactMove(model, res, FL, FR)
+    at_left = cosimulate(model, left, FL, between=ex, settings=settings)
+    assert at_left.passed, at_left.failures()
+    at_right = cosimulate(model, right, FR, between=ex, settings=settings)
+    assert at_right.summary()["force_error_max_relative"] > 10 * at_left.tolerances.force_max
