@@ -225,3 +225,15 @@ def test_capacity_columns_are_the_margin_of_each_failure(client):
     assert res.rows[1]["margin_N"] < res.rows[0]["margin_N"]  # a module fails: less margin
     with pytest.raises(ValueError, match="finite lower and upper bounds"):
         run_fault_study(FaultStudy(model, traj, capacity=True), None, client=client)
+
+
+@pytest.mark.parametrize("flag, value", [("--upper", "inf"), ("--lower", "-inf")])
+def test_cli_capacity_needs_finite_bounds(tmp_path, capfd, flag, value):
+    """With an infinite bound the capacity margin is unbounded (the legs could add any wrench
+    along that side): --capacity then is bad input, one error line, exit 2, no output."""
+    out = tmp_path / "out"
+    code, stdout, err = run(["study", "faults", "--modules", "1x2", "--capacity", flag, value,
+                             "--out", str(out)], capfd)
+    assert code == 2
+    assert "the capacity margin needs finite lower and upper bounds" in one_error_line(err)
+    assert not out.exists() and stdout == ""

@@ -81,3 +81,18 @@ def test_mcpm_study_workspace_files_and_bad_input(tmp_path, capfd):
                                 capfd)
         assert code == 2 and message in one_error_line(err), err
         assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--lower", "100", "--upper", "-100"], "--lower is above --upper for leg f11_1"),
+    (["--upper", "inf"], "--upper: the capacity margin needs finite force bounds"),
+    (["--lower", "-inf"], "--lower: the capacity margin needs finite force bounds"),
+])
+def test_mcpm_study_workspace_needs_ordered_finite_bounds(tmp_path, capfd, argv, message):
+    """The margin is a box the legs can still add between their bounds: with a lower bound
+    above the upper one there is no force at all, with an infinite bound the margin is not
+    bounded. Either is bad input: one error line, exit 2, no output folder."""
+    out = tmp_path / "ws"
+    code, stdout, err = run(["study", "workspace", *argv, "--out", str(out)], capfd)
+    assert code == 2 and message in one_error_line(err), err
+    assert not out.exists() and stdout == ""
