@@ -38,9 +38,9 @@ FASTEST_COSIM = CosimSettings(timestep=5e-6, time_constant=2e-5)
 """Co-simulation settings for a fastest move. The constraint time constant (20 us) is short
 against the shortest grid interval (1.5 ms on Eq. (27)'s path at 2 x 2), so the transient
 after each jump of the forces has died out at the next grid point; the step is a quarter of
-it, because with a step equal to the time constant RK4's error on the constraints leaves a
-force error that grows with the square of the speed and does not shrink with the step
-(1.3e-3 of max |F| on the same path run uniformly in 0.46 s)."""
+it, because with a step equal to the time constant a force error remains that grows with the
+square of the speed and does not shrink with the step (1.3e-3 of max |F| on the same path run
+uniformly in 0.46 s)."""
 
 
 @dataclass(frozen=True)
