@@ -1,12 +1,13 @@
-"""Anchors: the banded IPM against PIQP (multistage KKT solver) and HiGHS's IPM on the same LP.
+"""Anchors: the banded IPM against PIQP, HiGHS's IPM and OR-Tools PDLP on the same LP, as the
+trajectory and the layout grow.
 
 Usage::
 
-    python -m benchmarks.bench_anchors [--lengths 628 2000 10000] [--timeout 600]
-        [--out benchmarks/results/anchors]
+    python -m benchmarks.bench_anchors [--lengths 628 2000 10000] [--layouts 2x2]
+        [--solvers ...] [--timeout 600] [--pdlp-time 300] [--out benchmarks/results/anchors]
 
-Stage 1 of the penalty form (2 x 2, the paper trajectory resampled to each length,
-``w = 500``), solved three ways, each case in a fresh process:
+Stage 1 of the penalty form (the paper trajectory resampled to each length, ``w = 500``),
+each case in a fresh process, its peak memory measured:
 
 * the banded IPM (``allocator.stage.solve_stage``, null-space form, certified stop);
 * PIQP on the sparse direct form (forces as variables, ``J_t tau_t = b_t`` as equalities),
@@ -14,7 +15,15 @@ Stage 1 of the penalty form (2 x 2, the paper trajectory resampled to each lengt
   the block-tridiagonal structure with the global scalar as an arrow (and, beside it, its
   general ``sparse_ldlt``);
 * HiGHS's interpolating IPM on the same direct form, with crossover off and on (presolve on,
-  its default thread count).
+  its default thread count);
+* OR-Tools PDLP (primal-dual hybrid gradient, default restarts and scaling, 2 threads) on the
+  same direct form, forces in units of the force scale, stopped at 1e-8 relative optimality or
+  at its time limit, whichever comes first;
+* the banded IPM's target-gap mode (``allocate(..., gap=1e-4)``: coarse problems, certified to
+  the target gap, stage 1 only).
+
+With several layouts the table states the exponent of the banded IPM's time in the number of
+legs ``n`` (least squares on ``log time`` against ``log n`` from 2 x 2 on).
 
 Every solver's answer is certified the same way: its forces are projected onto
 ``J_t tau_t = b_t`` (least-norm correction per sample), their ``V`` is the upper bound, and the
@@ -39,15 +48,18 @@ from .common import (
 )
 
 W = 500.0
-SOLVERS = ("banded-ipm", "piqp-multistage", "piqp-ldlt", "highs-ipm", "highs-ipm-crossover")
+TARGET_GAP = 1e-4
+"""Target of the ``banded-ipm-gap`` case."""
+SOLVERS = ("banded-ipm", "banded-ipm-gap", "piqp-multistage", "piqp-ldlt", "highs-ipm",
+           "highs-ipm-crossover", "pdlp")
 
 
-def _problem(T: int):
+def _problem(T: int, layout: str = "2x2"):
     from allocator import AllocationProblem
     from dynamics import inverse_dynamics, paper_model, paper_trajectory
 
     traj = paper_trajectory() if T == 628 else paper_trajectory().resample(T)
-    d = inverse_dynamics(paper_model("2x2"), traj)
+    d = inverse_dynamics(paper_model(layout), traj)
     return AllocationProblem(d.J, d.b)
 
 
@@ -104,15 +116,40 @@ def _split_duals(lam, T, n):
     return a, beta
 
 
-def anchor_case(T: int, solver: str) -> dict:
-    """One solve in a fresh process: time, iterations, certified gap."""
+def anchor_case(T: int, solver: str, layout: str = "2x2", pdlp_time_s: float = 300.0) -> dict:
+    """One solve in a fresh process: time, iterations, certified gap, peak memory."""
+    from .common import maxrss_mb
+
+    base = maxrss_mb()
+    res = _anchor_case(T, solver, layout, pdlp_time_s)
+    return {"layout": layout, "n": 6 * _modules(layout), **res,
+            "peak_rss_delta_mb": maxrss_mb() - base}
+
+
+def _modules(layout: str) -> int:
+    M, N = (int(v) for v in layout.split("x"))
+    return M * N
+
+
+def _anchor_case(T: int, solver: str, layout: str, pdlp_time_s: float) -> dict:
     import numpy as np
 
     from allocator import Settings
 
-    problem = _problem(T)
+    problem = _problem(T, layout)
     n = problem.n_forces
     fs = problem.force_scale
+    if solver == "banded-ipm-gap":
+        from allocator import AllocationProblem, allocate
+
+        allocate(AllocationProblem(problem.J[:8], problem.b[:8]), "penalty", w=W,
+                 horizon="trajectory", gap=TARGET_GAP)  # kernels loaded, not timed
+        t0 = time.perf_counter()
+        a = allocate(problem, "penalty", w=W, horizon="trajectory", gap=TARGET_GAP)
+        elapsed = time.perf_counter() - t0
+        return {"T": T, "solver": solver, "time_s": elapsed,
+                "iterations": f"stride {a.info['stride']}: {a.info['iterations']}",
+                "V": a.V, "bound": a.V * (1 - a.gap), "gap": a.gap, "status": "certified"}
     if solver == "banded-ipm":
         from allocator import AllocationProblem
         from allocator.stage import TrajectoryObjective, solve_stage
@@ -157,6 +194,8 @@ def anchor_case(T: int, solver: str) -> dict:
         y = np.asarray(s.result.y).reshape(T, 6)
         its = int(s.result.info.iter)
         status = str(status)
+    elif solver == "pdlp":
+        x, y, z, its, status, elapsed = _pdlp(lp, pdlp_time_s)
     else:
         import highspy
 
@@ -202,55 +241,125 @@ def anchor_case(T: int, solver: str) -> dict:
             "bound": lb, "gap": gap, "status": status}
 
 
+def _pdlp(lp, time_limit_s: float):
+    """Stage 1 by OR-Tools PDLP: ``(x, y, z, iterations, status, seconds)`` with ``y`` the
+    equality multipliers ``(T, 6)`` and ``z >= 0`` those of the ``A_ub`` rows."""
+    import numpy as np
+    import scipy.sparse as sp
+    from ortools.pdlp import solve_log_pb2, solvers_pb2
+    from ortools.pdlp.python import pdlp
+
+    qp = pdlp.QuadraticProgram()
+    qp.objective_vector = lp.c
+    qp.constraint_matrix = sp.vstack([lp.A_eq, lp.A_ub]).tocsc()
+    qp.constraint_lower_bounds = np.r_[lp.b_eq, np.full(lp.b_ub.size, -np.inf)]
+    qp.constraint_upper_bounds = np.r_[lp.b_eq, lp.b_ub]
+    qp.variable_lower_bounds = lp.lb
+    qp.variable_upper_bounds = lp.ub
+    params = solvers_pb2.PrimalDualHybridGradientParams()
+    crit = params.termination_criteria.simple_optimality_criteria
+    crit.eps_optimal_relative = 1e-8
+    crit.eps_optimal_absolute = 1e-8
+    params.termination_criteria.time_sec_limit = float(time_limit_s)
+    params.num_threads = 2
+    params.verbosity_level = 0
+    t0 = time.perf_counter()
+    result = pdlp.primal_dual_hybrid_gradient(qp, params)
+    elapsed = time.perf_counter() - t0
+    log = result.solve_log
+    if isinstance(log, bytes | str):
+        log = solve_log_pb2.SolveLog.FromString(log)
+    status = solve_log_pb2.TerminationReason.Name(log.termination_reason)
+    dual = np.asarray(result.dual_solution)
+    m_eq = lp.b_eq.size
+    # PDLP's Lagrangian is c^T x - y^T A x: an active upper side has y <= 0
+    return (np.asarray(result.primal_solution), dual[:m_eq].reshape(-1, 6),
+            np.maximum(-dual[m_eq:], 0.0), int(log.iteration_count), status, elapsed)
+
+
 def run(lengths=(628, 2000, 10000), timeout: float = 600.0, out_dir=None,
-        progress=True) -> dict:
-    """Every (length, solver) case in a fresh process; ``anchors.md`` and ``anchors.json``."""
+        progress=True, layouts=("2x2",), solvers=SOLVERS, pdlp_time_s: float = 300.0) -> dict:
+    """Every (layout, length, solver) case in a fresh process; ``anchors.md`` and
+    ``anchors.json`` after every case."""
     out = prepare_out_dir(out_dir, "anchors")
-    cases = [(T, s) for T in lengths for s in SOLVERS]
+    cases = [(L, T, s) for L in layouts for T in lengths for s in solvers]
     results = []
     with Reporter(progress, total=len(cases)) as rep:
-        for T, s in cases:
-            rep(f"anchors: T = {T}, {s}")
-            status, res = run_in_subprocess(anchor_case, (T, s), timeout)
-            results.append(case_outcome(status, res, timeout, T=T, solver=s))
-        summary = {"machine": machine_info(), "w": W, "cases": results}
-        write_summary(out, "anchors", summary, _markdown(summary))
+        for L, T, s in cases:
+            rep(f"anchors: {L}, T = {T}, {s}")
+            status, res = run_in_subprocess(anchor_case, (T, s, L, pdlp_time_s), timeout)
+            results.append(case_outcome(status, res, timeout, T=T, solver=s, layout=L,
+                                        n=6 * _modules(L)))
+            summary = {"machine": machine_info(), "w": W, "pdlp_time_s": pdlp_time_s,
+                       "cases": results}
+            write_summary(out, "anchors", summary, _markdown(summary))
         rep.done(f"results in {out}")
     return summary
+
+
+def time_exponent(cases: list, solver: str = "banded-ipm", T: int = 628) -> float | None:
+    """Least-squares slope of ``log time`` against ``log n`` over the measured layouts of
+    ``solver`` at length ``T`` with at least 24 legs (``None`` with fewer than two)."""
+    import numpy as np
+
+    pts = [(c["n"], c["time_s"]) for c in cases if c.get("solver") == solver
+           and c.get("T") == T and c.get("time_s") and c.get("n", 0) >= 24]
+    if len({n for n, _ in pts}) < 2:
+        return None
+    x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
 
 
 def _markdown(summary: dict) -> str:
     from .common import machine_markdown
 
-    rows = ["# Anchors: the trajectory LP by the banded IPM, PIQP and HiGHS", ""]
+    rows = ["# Anchors: the trajectory LP by the banded IPM, PIQP, HiGHS and PDLP", ""]
     rows += machine_markdown(summary["machine"])
-    rows += ["", "Stage 1 of the penalty form, 2 x 2, w = 500, the paper trajectory resampled to "
-             "T samples. Gap: certified the same way for every solver (forces projected onto "
+    rows += ["", "Stage 1 of the penalty form, w = 500, the paper trajectory resampled to T "
+             "samples. Gap: certified the same way for every solver (forces projected onto "
              "J_t tau_t = b_t; bound from the solver's own multipliers by "
-             "`allocator.bound.trajectory_bound`). Command: `python -m benchmarks.bench_anchors "
-             "--out benchmarks/results/anchors`.", "",
-             "| T | solver | time [s] | time / banded IPM | iterations | V [N] | certified gap |"
-             " status |", "|---|---|---|---|---|---|---|---|"]
-    ref = {c["T"]: c.get("time_s") for c in summary["cases"] if c["solver"] == "banded-ipm"}
+             "`allocator.bound.trajectory_bound`); banded-ipm-gap is the target-gap mode at "
+             f"{TARGET_GAP:g}. PDLP's time limit: {summary.get('pdlp_time_s', 300):g} s. "
+             "Memory: peak RSS of the case's fresh process minus its value before the problem "
+             "is built. Command: `python -m benchmarks.bench_anchors --out "
+             "benchmarks/results/anchors` (lengths), `... --lengths 628 --layouts 1x2 2x2 3x3 "
+             "4x4 6x6 --solvers banded-ipm banded-ipm-gap piqp-ldlt pdlp --out "
+             "benchmarks/results/anchors/layouts` (layouts).", "",
+             "| layout | n | T | solver | time [s] | time / banded IPM | iterations | V [N] | "
+             "certified gap | peak memory [MB] | status |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    ref = {(c.get("layout", "2x2"), c["T"]): c.get("time_s") for c in summary["cases"]
+           if c["solver"] == "banded-ipm"}
     for c in summary["cases"]:
         t = c.get("time_s")
-        ratio = (f"{t / ref[c['T']]:.1f}x" if t is not None and ref.get(c["T"]) else "n/a")
-        rows.append(f"| {c['T']} | {c['solver']} | "
+        key = (c.get("layout", "2x2"), c["T"])
+        ratio = (f"{t / ref[key]:.2f}x" if t is not None and ref.get(key) else "n/a")
+        mem = c.get("peak_rss_delta_mb")
+        rows.append(f"| {key[0]} | {c.get('n', 'n/a')} | {c['T']} | {c['solver']} | "
                     f"{'n/a' if t is None else f'{t:.2f}'} | {ratio} | "
                     f"{c.get('iterations', 'n/a')} | "
                     f"{'n/a' if c.get('V') is None else format(c['V'], '.4f')} | "
                     f"{'n/a' if c.get('gap') is None else format(c['gap'], '.1e')} | "
-                    f"{c['status']} |")
+                    f"{'n/a' if mem is None else f'{mem:.0f}'} | {c['status']} |")
+    for solver in ("banded-ipm", "banded-ipm-gap"):
+        e = time_exponent(summary["cases"], solver)
+        if e is not None:
+            rows += ["", f"Exponent of the {solver} time in n (T = 628, layouts from 2 x 2 on): "
+                     f"{e:.2f}."]
     return "\n".join(rows + [""]) + "\n"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lengths", type=int, nargs="+", default=[628, 2000, 10000])
+    ap.add_argument("--layouts", nargs="+", default=["2x2"])
+    ap.add_argument("--solvers", nargs="+", default=list(SOLVERS), choices=SOLVERS)
     ap.add_argument("--timeout", type=float, default=600.0)
+    ap.add_argument("--pdlp-time", type=float, default=300.0)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    run(tuple(a.lengths), a.timeout, a.out)
+    run(tuple(a.lengths), a.timeout, a.out, layouts=tuple(a.layouts), solvers=tuple(a.solvers),
+        pdlp_time_s=a.pdlp_time)
 
 
 if __name__ == "__main__":
