@@ -52,6 +52,11 @@ TARGET_GAP = 1e-4
 """Target of the ``banded-ipm-gap`` case."""
 SOLVERS = ("banded-ipm", "banded-ipm-gap", "piqp-multistage", "piqp-ldlt", "highs-ipm",
            "highs-ipm-crossover", "pdlp")
+LAYOUTS = ("1x2", "2x2", "3x3", "4x4", "6x6")
+"""The layouts of ``mcpm bench layouts``."""
+LAYOUT_SOLVERS = ("banded-ipm", "banded-ipm-gap", "piqp-ldlt", "pdlp")
+"""The solvers of ``mcpm bench layouts`` (HiGHS's IPM and PIQP's multistage solver are too slow
+beyond 2 x 2 to be worth their time limit)."""
 
 
 def _problem(T: int, layout: str = "2x2"):
@@ -278,10 +283,11 @@ def _pdlp(lp, time_limit_s: float):
 
 
 def run(lengths=(628, 2000, 10000), timeout: float = 600.0, out_dir=None,
-        progress=True, layouts=("2x2",), solvers=SOLVERS, pdlp_time_s: float = 300.0) -> dict:
+        progress=True, layouts=("2x2",), solvers=SOLVERS, pdlp_time_s: float = 300.0,
+        suite: str = "anchors") -> dict:
     """Every (layout, length, solver) case in a fresh process; ``anchors.md`` and
-    ``anchors.json`` after every case."""
-    out = prepare_out_dir(out_dir, "anchors")
+    ``anchors.json`` after every case (default folder ``./mcpm-bench/<suite>``)."""
+    out = prepare_out_dir(out_dir, suite)
     cases = [(L, T, s) for L in layouts for T in lengths for s in solvers]
     results = []
     with Reporter(progress, total=len(cases)) as rep:
@@ -321,10 +327,11 @@ def _markdown(summary: dict) -> str:
              "`allocator.bound.trajectory_bound`); banded-ipm-gap is the target-gap mode at "
              f"{TARGET_GAP:g}. PDLP's time limit: {summary.get('pdlp_time_s', 300):g} s. "
              "Memory: peak RSS of the case's fresh process minus its value before the problem "
-             "is built. Command: `python -m benchmarks.bench_anchors --out "
-             "benchmarks/results/anchors` (lengths), `... --lengths 628 --layouts 1x2 2x2 3x3 "
-             "4x4 6x6 --solvers banded-ipm banded-ipm-gap piqp-ldlt pdlp --out "
-             "benchmarks/results/anchors/layouts` (layouts).", "",
+             "is built. Commands: `python -m benchmarks.bench_anchors --out "
+             "benchmarks/results/anchors` (lengths); `mcpm bench layouts --out "
+             "benchmarks/results/anchors/layouts` (layouts; the same as `python -m "
+             "benchmarks.bench_anchors --lengths 628 --layouts 1x2 2x2 3x3 4x4 6x6 --solvers "
+             "banded-ipm banded-ipm-gap piqp-ldlt pdlp --pdlp-time 120 --timeout 900`).", "",
              "| layout | n | T | solver | time [s] | time / banded IPM | iterations | V [N] | "
              "certified gap | peak memory [MB] | status |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

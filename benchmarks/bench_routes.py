@@ -179,7 +179,7 @@ def _markdown(summary: dict) -> str:
                        f"{v['differ'] / v['leg_samples']:.1%} | {v['free_step_median']:.0f} | "
                        f"{v['free_opt_median']:.0f} / {v['free_opt_max']} | {v['V_step']:.2f} | "
                        f"{v['V_opt']:.2f} |")
-    detail = summary["cases"][summary.get("detail", 0)]
+    detail = summary["cases"][min(summary.get("detail", 0), len(summary["cases"]) - 1)]
     out += ["", f"Every factorisation of {detail['layout']} (T = {detail['T']}, "
             f"{detail['iterations']} iterations):", "",
             "| # | max D | block residual | leg residual |", "|---|---|---|---|"]

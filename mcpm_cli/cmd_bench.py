@@ -11,6 +11,9 @@
   iterations of the banded IPM and Clarabel against T (:mod:`benchmarks.coupling`).
 * ``robustness``: the whole-trajectory allocation over a sweep of w, K, lengths and windows
   (:mod:`benchmarks.robustness`).
+* ``layouts``: stage 1 of the whole trajectory from 1 x 2 to 6 x 6 by the banded IPM (exact
+  and to a target gap), PIQP and OR-Tools PDLP side by side, with peak memory and the exponent
+  of time in the number of legs (:mod:`benchmarks.bench_anchors`).
 * ``study``: the fault study on Dask, 2 workers against 1 and against a plain loop, and an
   estimate of a full 6 x 6 fault study (:mod:`benchmarks.bench_study`).
 
@@ -25,9 +28,10 @@ from __future__ import annotations
 
 import argparse
 
-from .common import count, number
+from .common import OPTION_TYPES, count, number
 
-__all__ = ["add_parser", "run", "run_growth", "run_coupling", "run_robustness", "run_study"]
+__all__ = ["add_parser", "run", "run_growth", "run_coupling", "run_layouts", "run_robustness",
+           "run_study"]
 
 _OUT_HELP = "output folder (default: ./mcpm-bench/{suite})"
 MIN_COUPLING_LENGTH = 2
@@ -92,6 +96,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "Writes robustness.md and robustness.json; exit status 1 if a case is not certified.")
     _add_out(r, "robustness")
     r.set_defaults(func=run_robustness)
+
+    lay = suites.add_parser(
+        "layouts", help="stage 1 of the whole trajectory from 1 x 2 to 6 x 6: banded IPM, "
+        "PIQP, OR-Tools PDLP; the exponent of time in n",
+        description="Time, iterations, certified gap and peak memory of stage 1 of the "
+        "whole-trajectory penalty allocation (paper trajectory, w = 500) on each layout, each "
+        "case in a fresh process: the banded IPM exact and to a target gap of 1e-4, PIQP's "
+        "sparse LDL^T and OR-Tools PDLP (with a time limit) on the same LP, every answer "
+        "certified the same way; the measured exponent of the banded IPM's time in the "
+        "number of legs. Writes anchors.md and anchors.json after every case.")
+    _add_out(lay, "layouts")
+    lay.add_argument("--layouts", nargs="+", metavar="MxN",
+                     help="layouts (default: 1x2 2x2 3x3 4x4 6x6)")
+    lay.add_argument("--samples", type=OPTION_TYPES["--samples"], default=628, metavar="T",
+                     help="samples of the paper trajectory (default 628, its own sampling)")
+    lay.add_argument("--pdlp-time", type=number(0.0, strict=True), default=120.0, metavar="S",
+                     help="PDLP's time limit [s] (default 120)")
+    lay.add_argument("--case-timeout", type=number(0.0, strict=True), default=900.0,
+                     metavar="S", help="timeout per case [s] (default 900)")
+    lay.set_defaults(func=run_layouts)
 
     s = suites.add_parser(
         "study", help="fault studies on Dask: speed-up of 2 workers, per-case overhead, 6 x 6 "
@@ -158,6 +182,19 @@ def run_coupling(args) -> int:
     lengths = tuple(args.lengths) if args.lengths else coupling.LENGTHS
     _run_suite(args, "bench coupling", lambda progress: coupling.run_coupling_benchmark(
         args.out, lengths=lengths, progress=progress))
+    return 0
+
+
+def run_layouts(args) -> int:
+    """``mcpm bench layouts``."""
+    from benchmarks import bench_anchors
+    from dynamics.model import parse_layout
+
+    layouts = tuple("{}x{}".format(*parse_layout(text))
+                    for text in (args.layouts or bench_anchors.LAYOUTS))
+    _run_suite(args, "bench layouts", lambda progress: bench_anchors.run(
+        (args.samples,), args.case_timeout, args.out, progress=progress, layouts=layouts,
+        solvers=bench_anchors.LAYOUT_SOLVERS, pdlp_time_s=args.pdlp_time, suite="layouts"))
     return 0
 
 

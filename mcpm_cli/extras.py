@@ -21,12 +21,13 @@ NEEDS: dict[str, tuple[str, tuple[str, ...]]] = {
     "study workspace": ("studies", ("dask", "distributed", "matplotlib")),
     "bench paper": ("bench", ("mujoco", "matplotlib")),
     "bench study": ("bench", ("dask", "distributed", "matplotlib")),
+    "bench layouts": ("bench", ("piqp", "ortools")),
 }
 """``command -> (extra, modules)``: the extra of ``pyproject.toml`` that installs the modules
 the command imports (the other commands need the core alone)."""
 
 _NAMES = {"mujoco": "MuJoCo", "dask": "Dask", "distributed": "Dask (distributed)",
-          "matplotlib": "matplotlib", "piqp": "PIQP"}
+          "matplotlib": "matplotlib", "piqp": "PIQP", "ortools": "OR-Tools"}
 """The optional modules, by the name a user knows them."""
 
 

@@ -291,7 +291,7 @@ def test_cli_defaults_are_relative_to_the_current_directory():
     from mcpm_cli.main import build_parser
 
     parser = build_parser()
-    for suite in ("paper", "growth", "coupling", "robustness"):
+    for suite in ("paper", "growth", "coupling", "robustness", "layouts"):
         args = parser.parse_args(["bench", suite])
         assert args.out is None  # resolved by the suite to ./mcpm-bench/<suite>
     assert parser.parse_args(["bench", "growth", "--case-timeout", "5"]).case_timeout == 5.0

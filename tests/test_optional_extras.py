@@ -111,7 +111,7 @@ def _installs(extra: str, extras_table: dict) -> set[str]:
 
 
 _PROVIDES = {"mujoco": "mujoco", "dask": "dask[distributed]", "distributed": "dask[distributed]",
-             "matplotlib": "matplotlib", "piqp": "piqp"}
+             "matplotlib": "matplotlib", "piqp": "piqp", "ortools": "ortools"}
 """The distribution of ``pyproject.toml`` that installs each optional module."""
 
 

@@ -78,3 +78,37 @@ def test_pdlp_anchor_certifies_a_valid_lower_bound():
     assert pdlp["bound"] <= exact["V"] * (1 + 1e-9)
     assert pdlp["V"] >= exact["bound"] * (1 - 1e-9)
     assert pdlp["gap"] == pytest.approx((pdlp["V"] - pdlp["bound"]) / pdlp["V"])
+
+
+def test_bench_layouts_rejects_a_bad_layout(tmp_path, capfd):
+    from _cli import one_error_line, run
+
+    out = tmp_path / "lay"
+    code, _, err = run(["bench", "layouts", "--layouts", "2y2", "--out", str(out)], capfd)
+    assert code == 2
+    assert "2y2" in one_error_line(err)
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_bench_layouts_measures_every_solver_on_one_layout(tmp_path, capfd):
+    """``mcpm bench layouts`` on 1 x 2 (40 samples): a row per solver, the exact IPM's
+    certificate below 1e-7 and every other solver's certified bound below its optimum."""
+    import json
+
+    from _cli import run
+
+    pytest.importorskip("ortools")
+    code, _, _ = run(["bench", "layouts", "--layouts", "1x2", "--samples", "40",
+                      "--pdlp-time", "1", "--out", str(tmp_path)], capfd)
+    assert code == 0
+    cases = json.loads((tmp_path / "anchors.json").read_text())["cases"]
+    by = {c["solver"]: c for c in cases}
+    assert set(by) == {"banded-ipm", "banded-ipm-gap", "piqp-ldlt", "pdlp"}
+    exact = by["banded-ipm"]
+    assert exact["gap"] < 1e-7 and exact["layout"] == "1x2" and exact["n"] == 12
+    for c in cases:
+        assert c["bound"] <= exact["V"] * (1 + 1e-9), c["solver"]
+        assert c["peak_rss_delta_mb"] >= 0
+    assert by["banded-ipm-gap"]["gap"] <= 1e-4
+    assert "| 1x2 | 12 | 40 | pdlp |" in (tmp_path / "anchors.md").read_text()
