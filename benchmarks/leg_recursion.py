@@ -31,9 +31,9 @@ difference rows) loses no accuracy to cancellation.
 Why it is not used: eliminating every leg first is a range-space method. Once the barrier
 weights spread over many decades (active rows near ``1 / delta``, inactive ones far below),
 the back-substitution :math:`\xi = Q^{-1}(C_1 r_x - B w)` cancels large terms and
-:math:`Q_k^{-1}` of the legs with small weights multiplies the rounding; with ``w`` computed
-exactly (60 digits) and only that step in double the normal-equation residual still reaches
-1e4 on 1 x 2. The null-space block Cholesky has no such step. Same ``solve`` as
+:math:`Q_k^{-1}` of the legs with small weights multiplies the rounding
+(``python -m benchmarks.bench_routes`` measures the residual at every iteration). The null-space
+block Cholesky has no such step. Same ``solve`` as
 :class:`~allocator.backends.banded_ipm.block_cholesky.BlockFactor`, so the two can be compared
 on the same iterates.
 """
