@@ -34,6 +34,11 @@ DEFAULT_SAMPLE_BACKEND = "active_set" if _aset.AVAILABLE else "daqp"
 _DAQP_EQUALITY = 5  # DAQP's constraint sense for an equality row (active and immutable)
 _CLARABEL_TOL = 1e-11  # Clarabel's gap and feasibility tolerances: its multipliers certify
 #                        the sample at gap_tol once their residual is charged
+_HIGHS_METHOD = "highs-ipm"  # HiGHS per sample: its IPM to 1e-12, then crossover to a vertex
+_HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10,
+                  "ipm_optimality_tolerance": 1e-12}
+# At HiGHS's default tolerances (1e-7; simplex or IPM) a sample's value and dual bound can be
+# 1e-5 apart (3 x 3 paper trajectory, +-3000 N); its dual simplex at 1e-10 still leaves 4e-7
 
 log = logging.getLogger(__name__)
 
@@ -468,7 +473,7 @@ class StepAllocator:
         bounds = np.column_stack([np.where(lp.zlo > -BIG, lp.zlo, -np.inf),
                                   np.where(lp.zhi < BIG, lp.zhi, np.inf)])
         res = linprog(lp.c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds,
-                      method="highs")
+                      method=_HIGHS_METHOD, options=_HIGHS_OPTIONS)
         if res.status == 2:
             raise self._infeasible("HiGHS: infeasible")
         if res.status != 0:

@@ -48,3 +48,22 @@ def test_step_allocator_recovers_when_daqp_cycles():
     r = alloc.step(prob.J[1], prob.b[1])
     np.testing.assert_allclose(r.forces, ref[1], atol=1e-9 * prob.force_scale)
     assert alloc.fallbacks == 0
+
+
+@pytest.mark.slow
+def test_highs_backend_certifies_every_sample_of_3x3_with_bounds(paper_problem):
+    """HiGHS per sample (IPM to 1e-12, then crossover) certifies every sample of the 3 x 3
+    paper trajectory with +-3000 N, where its default tolerances leave a sample 1e-5 short; its
+    values equal the active set's when both start from the same previous forces."""
+    problem = paper_problem("3x3", lower=-3000.0, upper=3000.0)
+    res = allocate(problem, "penalty", w=500.0, horizon="step", solver="highs")
+    assert res.gap <= 1e-9
+    n = problem.n_forces
+    ref = StepAllocator(n, w=500.0, lower=-3000.0, upper=3000.0)
+    hs = StepAllocator(n, w=500.0, lower=-3000.0, upper=3000.0, backend="highs")
+    for t in range(0, problem.J.shape[0], 7):
+        if t:
+            ref.set_previous(res.forces[t - 1])
+            hs.set_previous(res.forces[t - 1])
+        a, b = ref.step(problem.J[t], problem.b[t]), hs.step(problem.J[t], problem.b[t])
+        assert b.V == pytest.approx(a.V, rel=1e-9), t
