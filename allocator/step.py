@@ -37,8 +37,8 @@ _CLARABEL_TOL = 1e-11  # Clarabel's gap and feasibility tolerances: its multipli
 _HIGHS_METHOD = "highs-ipm"  # HiGHS per sample: its IPM to 1e-12, then crossover to a vertex
 _HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10,
                   "ipm_optimality_tolerance": 1e-12}
-# At HiGHS's default tolerances (1e-7; simplex or IPM) a sample's value and dual bound can be
-# 1e-5 apart (3 x 3 paper trajectory, +-3000 N); its dual simplex at 1e-10 still leaves 4e-7
+# At HiGHS's default tolerances (1e-7) a sample's value and dual bound can be 2.6e-5 apart
+# (3 x 3 paper trajectory, +-3000 N, sample 518); its dual simplex at 1e-10 still leaves 4.3e-7
 
 log = logging.getLogger(__name__)
 

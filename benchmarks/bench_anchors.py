@@ -47,6 +47,9 @@ from .common import (
     write_summary,
 )
 
+__all__ = ["LAYOUTS", "LAYOUT_SOLVERS", "SOLVERS", "TARGET_GAP", "anchor_case", "run",
+           "time_exponent"]
+
 W = 500.0
 TARGET_GAP = 1e-4
 """Target of the ``banded-ipm-gap`` case."""
@@ -81,9 +84,10 @@ def _certify(problem, F, y, force_duals, mutation_duals):
     V = float(penalty_values(F, W).max())
     lb = -np.inf
     if force_duals is not None:
-        for sy in (1.0, -1.0):
-            mult = Multipliers(force_duals, mutation_duals, dynamics=None if y is None
-                               else sy * y)
+        # the solver's own dynamics multipliers (either sign convention), and the ones that fit
+        # the force and mutation multipliers best (least squares): every choice is a valid bound
+        for dyn in ((None,) if y is None else (y, -y, None)):
+            mult = Multipliers(force_duals, mutation_duals, dynamics=dyn)
             lb = max(lb, trajectory_bound(problem, "penalty", mult, w=W, price=V))
     return V, lb, (V - lb) / V
 
@@ -132,7 +136,9 @@ def anchor_case(T: int, solver: str, layout: str = "2x2", pdlp_time_s: float = 3
 
 
 def _modules(layout: str) -> int:
-    M, N = (int(v) for v in layout.split("x"))
+    from dynamics.model import parse_layout
+
+    M, N = parse_layout(layout)
     return M * N
 
 
@@ -303,14 +309,18 @@ def run(lengths=(628, 2000, 10000), timeout: float = 600.0, out_dir=None,
     return summary
 
 
+def _fit_points(cases: list, solver: str, T: int) -> list:
+    return [(c["n"], c["time_s"], c.get("layout")) for c in cases if c.get("solver") == solver
+            and c.get("T") == T and c.get("time_s") and c.get("n", 0) >= 24]
+
+
 def time_exponent(cases: list, solver: str = "banded-ipm", T: int = 628) -> float | None:
     """Least-squares slope of ``log time`` against ``log n`` over the measured layouts of
     ``solver`` at length ``T`` with at least 24 legs (``None`` with fewer than two)."""
     import numpy as np
 
-    pts = [(c["n"], c["time_s"]) for c in cases if c.get("solver") == solver
-           and c.get("T") == T and c.get("time_s") and c.get("n", 0) >= 24]
-    if len({n for n, _ in pts}) < 2:
+    pts = _fit_points(cases, solver, T)
+    if len({n for n, _, _ in pts}) < 2:
         return None
     x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
     return float(np.polyfit(x, y, 1)[0])
@@ -327,8 +337,9 @@ def _markdown(summary: dict) -> str:
              "`allocator.bound.trajectory_bound`); banded-ipm-gap is the target-gap mode at "
              f"{TARGET_GAP:g}. PDLP's time limit: {summary.get('pdlp_time_s', 300):g} s. "
              "Memory: peak RSS of the case's fresh process minus its value before the problem "
-             "is built. Commands: `python -m benchmarks.bench_anchors --out "
-             "benchmarks/results/anchors` (lengths); `mcpm bench layouts --out "
+             "is built. Commands: `python -m benchmarks.bench_anchors --lengths 628 2000 --timeout "
+             "300 --solvers banded-ipm piqp-multistage piqp-ldlt highs-ipm highs-ipm-crossover "
+             "--out benchmarks/results/anchors` (lengths); `mcpm bench layouts --out "
              "benchmarks/results/anchors/layouts` (layouts; the same as `python -m "
              "benchmarks.bench_anchors --lengths 628 --layouts 1x2 2x2 3x3 4x4 6x6 --solvers "
              "banded-ipm banded-ipm-gap piqp-ldlt pdlp --pdlp-time 120 --timeout 900`).", "",
@@ -340,7 +351,9 @@ def _markdown(summary: dict) -> str:
     for c in summary["cases"]:
         t = c.get("time_s")
         key = (c.get("layout", "2x2"), c["T"])
-        ratio = (f"{t / ref[key]:.2f}x" if t is not None and ref.get(key) else "n/a")
+        stopped = "TIME_LIMIT" in str(c.get("status")) or "MAX_ITER" in str(c.get("status"))
+        ratio = ("n/a (stopped)" if stopped else
+                 f"{t / ref[key]:.2f}x" if t is not None and ref.get(key) else "n/a")
         mem = c.get("peak_rss_delta_mb")
         rows.append(f"| {key[0]} | {c.get('n', 'n/a')} | {c['T']} | {c['solver']} | "
                     f"{'n/a' if t is None else f'{t:.2f}'} | {ratio} | "
@@ -348,11 +361,13 @@ def _markdown(summary: dict) -> str:
                     f"{'n/a' if c.get('V') is None else format(c['V'], '.4f')} | "
                     f"{'n/a' if c.get('gap') is None else format(c['gap'], '.1e')} | "
                     f"{'n/a' if mem is None else f'{mem:.0f}'} | {c['status']} |")
-    for solver in ("banded-ipm", "banded-ipm-gap"):
-        e = time_exponent(summary["cases"], solver)
-        if e is not None:
-            rows += ["", f"Exponent of the {solver} time in n (T = 628, layouts from 2 x 2 on): "
-                     f"{e:.2f}."]
+    for T in sorted({c["T"] for c in summary["cases"]}):
+        for solver in ("banded-ipm", "banded-ipm-gap"):
+            e = time_exponent(summary["cases"], solver, T)
+            if e is not None:
+                used = ", ".join(p[2] for p in _fit_points(summary["cases"], solver, T))
+                rows += ["", f"Exponent of the {solver} time in n (T = {T}; fitted on {used}): "
+                         f"{e:.2f}."]
     return "\n".join(rows + [""]) + "\n"
 
 

@@ -25,6 +25,8 @@ import numpy as np
 
 from .common import Reporter, machine_info, machine_markdown, prepare_out_dir, write_summary
 
+__all__ = ["ACCURATE", "compare_factors", "run", "ties", "vertex_distance"]
+
 W = 500.0
 ACCURATE = 1e-6
 """A factor whose relative residual is at most this counts as accurate in the summary."""
@@ -169,8 +171,10 @@ def _markdown(summary: dict) -> str:
     if summary.get("vertices"):
         out += ["", "From the step horizon's vertex to the whole-trajectory optimum (both stages): "
                 "the leg-samples whose epigraph row differs (+-H_t, a mutation row at +-U_t, or "
-                "neither; tolerance 1e-6 of the peak force), a lower bound on the pivots an "
-                "active-set method started there needs; and the free legs per sample:", "",
+                "neither; tolerance 1e-6 of the peak force; a tighter tolerance counts a few more "
+                "ties as free). A pivot of an active-set method started there changes at most "
+                "two of them, so it needs at least half that many pivots. And the free legs per "
+                "sample:", "",
                 "| layout | n | T | rows that differ | of leg-samples | free legs, step (median) "
                 "| free legs, optimum (median / max) | V step [N] | V optimum [N] |",
                 "|---|---|---|---|---|---|---|---|---|"]
@@ -191,6 +195,9 @@ def _markdown(summary: dict) -> str:
 
 def run(layouts=("2x2", "4x4"), T: int = 628, timing_layout: str | None = "6x6",
         timing_iterations: int = 4, out_dir=None, progress=True) -> dict:
+    """The factor comparison on each layout (and the first ``timing_iterations`` of
+    ``timing_layout``), then the vertex distance of each layout; ``routes.md`` and
+    ``routes.json`` after every case (default folder ``./mcpm-bench/routes``)."""
     out = prepare_out_dir(out_dir, "routes")
     plan = [(L, T, None) for L in layouts]
     if timing_layout:
@@ -212,6 +219,7 @@ def run(layouts=("2x2", "4x4"), T: int = 628, timing_layout: str | None = "6x6",
 
 
 def main() -> None:
+    """``python -m benchmarks.bench_routes``."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--layouts", nargs="+", default=["2x2", "4x4"])
     ap.add_argument("--samples", type=int, default=628)

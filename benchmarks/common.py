@@ -49,8 +49,8 @@ Progress = bool | Callable[[str], None] | None
 stage's message (see :class:`Reporter` for the optional methods it may have), or
 ``False``/``None`` for silence."""
 
-_PACKAGES = ("numpy", "scipy", "numba", "daqp", "clarabel", "highspy", "piqp", "mujoco", "dask",
-             "matplotlib", "mcpm-alloc")
+_PACKAGES = ("numpy", "scipy", "numba", "daqp", "clarabel", "highspy", "piqp", "proxsuite",
+             "ortools", "mujoco", "dask", "matplotlib", "mcpm-alloc")
 # vector instruction sets that change how the compiled kernels round (results at the limit of
 # double precision, such as stage 2's gap at 30,000 samples, differ between machines with them)
 _SIMD_FLAGS = ("avx512f", "avx2", "fma")

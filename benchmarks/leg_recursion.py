@@ -55,9 +55,9 @@ _TINY = 1e-300
 def complement_basis(C1: np.ndarray) -> np.ndarray:
     """Orthonormal bases ``Z (T, n, n - m)`` of the complements of ``C1 (T, n, m)``.
 
-    Six fixed vectors (a seeded Gaussian draw) are projected twice onto the complement and
-    orthonormalised by QR; the complement has exactly ``n - m`` dimensions, so the draw spans
-    it with probability one.
+    ``n - m`` fixed vectors (a seeded Gaussian draw) are projected twice onto the complement
+    and orthonormalised by QR; the complement has exactly ``n - m`` dimensions, so the draw
+    spans it with probability one.
     """
     T, n, m = C1.shape
     k = n - m
@@ -397,6 +397,7 @@ class LegRecursionFactor:
         return out
 
     def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
+        """``(dy, ds)`` with ``A^T D A (dy, ds) = (ry, rs)``; ``ry`` ``(T, p)``."""
         u = self._solve_k(ry)
         if not self.has_s:
             return u, 0.0

@@ -20,6 +20,7 @@ constants (``docs/methods.md``, "The fastest move").
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,16 +32,20 @@ from dynamics.cosim import CosimSettings
 from dynamics.path import path_dynamics, path_of, retime
 from dynamics.trajectory import Trajectory
 
-__all__ = ["FastestResult", "ExactMove", "FASTEST_COSIM", "fastest_move", "check_fastest",
+__all__ = ["FastestResult", "ExactMove", "FASTEST_COSIM", "INTERVALS_PER_TIME_CONSTANT",
+           "fastest_move", "check_fastest",
            "confirm_fastest", "limits", "scaled"]
 
 FASTEST_COSIM = CosimSettings(timestep=5e-6, time_constant=2e-5)
-"""Co-simulation settings for a fastest move. The constraint time constant (20 us) is short
-against the shortest grid interval (1.5 ms on Eq. (27)'s path at 2 x 2), so the transient
-after each jump of the forces has died out at the next grid point; the step is a quarter of
-it, because with a step equal to the time constant a force error remains that grows with the
-square of the speed and does not shrink with the step (1.3e-3 of max |F| on the same path run
-uniformly in 0.46 s)."""
+"""Co-simulation settings for a fastest move whose shortest grid interval is at least
+:data:`INTERVALS_PER_TIME_CONSTANT` constraint time constants (1.5 ms on Eq. (27)'s path at
+2 x 2): the transient after each jump of the forces has then died out at the next grid point.
+The step is a quarter of the time constant: with a step equal to it a force error remains
+that grows with the square of the speed and does not shrink with the step.
+:func:`confirm_fastest` shortens both for a move with shorter intervals."""
+INTERVALS_PER_TIME_CONSTANT = 75.0
+"""Shortest grid interval over the constraint time constant that :func:`confirm_fastest`
+keeps."""
 
 
 @dataclass(frozen=True)
@@ -155,8 +160,25 @@ def confirm_fastest(model, result: FastestResult, lower, upper, *, settings=None
     """The fastest move in the co-simulation: min-max within the bounds at both limits of every
     grid point (certified), the exact motion and forces between them (:class:`ExactMove`),
     the motion legs' forces compared at the left limits (see the module docstring).
-    ``settings`` default :data:`FASTEST_COSIM`. Returns the :class:`~dynamics.cosim.CosimResult`
-    (its ``t`` the grid times)."""
+
+    Parameters
+    ----------
+    model : dynamics.MCPM
+    result : FastestResult
+    lower, upper : float or (n,) [N]
+        The force bounds the move was planned for.
+    settings : dynamics.cosim.CosimSettings, optional
+        Default :data:`FASTEST_COSIM`, with the time constant and the step shortened for a
+        move whose shortest interval is below :data:`INTERVALS_PER_TIME_CONSTANT` time
+        constants.
+    tolerances, motion_module, progress
+        As for :func:`dynamics.cosim.cosimulate`.
+
+    Returns
+    -------
+    dynamics.cosim.CosimResult
+        Its ``t`` are the grid times, its comparison the left limits'.
+    """
     from dynamics.cosim import cosimulate
 
     left, right = limits(result)
@@ -165,8 +187,13 @@ def confirm_fastest(model, result: FastestResult, lower, upper, *, settings=None
         dyn = inverse_dynamics(model, tr)
         forces.append(allocate(AllocationProblem(dyn.J, dyn.b, lower=lower, upper=upper),
                                "minmax").forces)
+    if settings is None:
+        shortest = float(np.min(np.diff(result.move.t)))
+        tc = min(FASTEST_COSIM.time_constant, shortest / INTERVALS_PER_TIME_CONSTANT)
+        settings = dataclasses.replace(FASTEST_COSIM, time_constant=tc,
+                                       timestep=min(FASTEST_COSIM.timestep, tc / 4.0))
     return cosimulate(model, left, forces[0], motion_module,
-                      settings=settings or FASTEST_COSIM, tolerances=tolerances,
+                      settings=settings, tolerances=tolerances,
                       progress=progress, between=ExactMove(model, result, *forces))
 
 

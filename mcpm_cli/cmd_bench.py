@@ -42,11 +42,23 @@ def _add_out(parser: argparse.ArgumentParser, suite: str) -> None:
     parser.add_argument("--out", default=None, metavar="DIR", help=_OUT_HELP.format(suite=suite))
 
 
+def _layout(text: str) -> str:
+    """``argparse`` type of a layout: ``"MxN"`` normalised (``"2X2"`` -> ``"2x2"``)."""
+    from dynamics.errors import ConfigError
+    from dynamics.model import parse_layout
+
+    try:
+        return "{}x{}".format(*parse_layout(text))
+    except ConfigError as err:
+        raise argparse.ArgumentTypeError(str(err).split(": ", 1)[-1]) from None
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``bench`` and its suites on an ``argparse`` sub-parser collection."""
     p = subparsers.add_parser("bench", help="benchmark suites (the paper's Section 5.2 and more)",
                               description="Benchmark suites: the paper benchmark, the "
-                              "growth study, the coupling study and the robustness sweep. "
+                              "growth study, the coupling study, the robustness sweep, the "
+                              "layout study and the fault-study benchmark. "
                               "Each writes into --out DIR (default ./mcpm-bench/<suite>).")
     suites = p.add_subparsers(dest="suite", required=True, parser_class=type(p))
 
@@ -107,7 +119,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "certified the same way; the measured exponent of the banded IPM's time in the "
         "number of legs. Writes anchors.md and anchors.json after every case.")
     _add_out(lay, "layouts")
-    lay.add_argument("--layouts", nargs="+", metavar="MxN",
+    lay.add_argument("--layouts", nargs="+", metavar="MxN", type=_layout,
                      help="layouts (default: 1x2 2x2 3x3 4x4 6x6)")
     lay.add_argument("--samples", type=OPTION_TYPES["--samples"], default=628, metavar="T",
                      help="samples of the paper trajectory (default 628, its own sampling)")
@@ -188,10 +200,8 @@ def run_coupling(args) -> int:
 def run_layouts(args) -> int:
     """``mcpm bench layouts``."""
     from benchmarks import bench_anchors
-    from dynamics.model import parse_layout
 
-    layouts = tuple("{}x{}".format(*parse_layout(text))
-                    for text in (args.layouts or bench_anchors.LAYOUTS))
+    layouts = tuple(args.layouts or bench_anchors.LAYOUTS)
     _run_suite(args, "bench layouts", lambda progress: bench_anchors.run(
         (args.samples,), args.case_timeout, args.out, progress=progress, layouts=layouts,
         solvers=bench_anchors.LAYOUT_SOLVERS, pdlp_time_s=args.pdlp_time, suite="layouts"))

@@ -110,13 +110,15 @@ def run(args) -> int:
               f"attitude {c['max_attitude_error_rad']:.2e} rad, motion-leg force "
               f"{c['force_error_max_relative']:.2e} (RMS {c['force_error_rms_relative']:.2e}) "
               f"of max |F|: " + ("passed" if not fails else "FAILED"))
-        for f in fails:
-            print(f"error: {f}", file=sys.stderr)
     if fig is None:
         print("note: no figure (matplotlib is not installed: pip install 'mcpm-alloc[sim]')",
               file=sys.stderr)
     print(f"wrote    {out}", file=sys.stderr)
-    return 1 if fails else 0
+    if fails:
+        print("error: co-simulation does not confirm the forces: " + "; ".join(fails),
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def _figure(res, summary):

@@ -205,3 +205,23 @@ def test_the_cosimulation_confirms_the_move_at_the_left_limits_not_at_the_right(
     assert at_left.passed, at_left.failures()
     at_right = cosimulate(model, right, FR, between=ex, settings=settings)
     assert at_right.summary()["force_error_max_relative"] > 10 * at_left.tolerances.force_max
+
+
+@pytest.mark.slow
+def test_mcpm_plan_fastest_cosim_reports_the_confirmation(tmp_path, capfd):
+    """``mcpm plan --fastest --cosim`` (1 x 2, 8 intervals): the co-simulation's summary in
+    fastest.json, within the tolerances of ``mcpm cosim`` at the left limits, exit 0."""
+    import json
+
+    from _cli import run
+
+    pytest.importorskip("mujoco")
+    out = tmp_path / "plan"
+    code, stdout, err = run(["plan", "--fastest", "--grid", "8", "--cosim", "--out", str(out)],
+                            capfd)
+    assert code == 0, err
+    c = json.loads((out / "fastest.json").read_text())["cosim"]
+    assert c["passed"] and c["samples"] == 9
+    assert c["max_position_error_m"] < 1e-5 and c["max_attitude_error_rad"] < 1e-5
+    assert c["force_error_max_relative"] < 1e-3
+    assert "cosim    9 grid points" in stdout

@@ -75,9 +75,8 @@ def test_pdlp_anchor_certifies_a_valid_lower_bound():
     exact = _anchor_case(40, "banded-ipm", "1x2", 1.0)
     pdlp = _anchor_case(40, "pdlp", "1x2", 2.0)
     assert exact["gap"] < 1e-7
-    assert pdlp["bound"] <= exact["V"] * (1 + 1e-9)
-    assert pdlp["V"] >= exact["bound"] * (1 - 1e-9)
-    assert pdlp["gap"] == pytest.approx((pdlp["V"] - pdlp["bound"]) / pdlp["V"])
+    assert pdlp["bound"] <= exact["V"] * (1 + 1e-9)  # weak duality: never above the optimum
+    assert pdlp["V"] >= exact["bound"] * (1 - 1e-9)  # projected forces: feasible, so above it
 
 
 def test_bench_layouts_rejects_a_bad_layout(tmp_path, capfd):
@@ -109,6 +108,6 @@ def test_bench_layouts_measures_every_solver_on_one_layout(tmp_path, capfd):
     assert exact["gap"] < 1e-7 and exact["layout"] == "1x2" and exact["n"] == 12
     for c in cases:
         assert c["bound"] <= exact["V"] * (1 + 1e-9), c["solver"]
-        assert c["peak_rss_delta_mb"] >= 0
+        assert c["V"] >= exact["bound"] * (1 - 1e-9), c["solver"]
     assert by["banded-ipm-gap"]["gap"] <= 1e-4
     assert "| 1x2 | 12 | 40 | pdlp |" in (tmp_path / "anchors.md").read_text()

@@ -53,7 +53,7 @@ def test_step_allocator_recovers_when_daqp_cycles():
 @pytest.mark.slow
 def test_highs_backend_certifies_every_sample_of_3x3_with_bounds(paper_problem):
     """HiGHS per sample (IPM to 1e-12, then crossover) certifies every sample of the 3 x 3
-    paper trajectory with +-3000 N, where its default tolerances leave a sample 1e-5 short; its
+    paper trajectory with +-3000 N, where its default tolerances leave a sample 2.6e-5 short; its
     values equal the active set's when both start from the same previous forces."""
     problem = paper_problem("3x3", lower=-3000.0, upper=3000.0)
     res = allocate(problem, "penalty", w=500.0, horizon="step", solver="highs")
