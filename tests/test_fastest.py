@@ -142,19 +142,25 @@ def _move_1x2(grid=20, bound=3000.0):
 
 
 def test_limits_differ_by_the_jump_of_the_path_acceleration():
-    """At a grid point the left and right limits share the pose and the rate; the
-    accelerations differ by q_s (u_(i-1) - u_i); at rest before the start and after the end."""
-    model, res, left, right, _ = _move_1x2()
+    """At a grid point the left and right limits share the pose and the rate, and their
+    accelerations are the one-sided derivatives of the move's rate (differences of
+    ExactMove's rate just before and just after the point); at rest at both ends."""
+    from control.fastest import ExactMove
+
+    model, res, left, right, (FL, FR) = _move_1x2()
     mv = res.move
-    q, qs, _ = path_of(res.source)(mv.s)
     np.testing.assert_array_equal(left.q, right.q)
     np.testing.assert_array_equal(left.qd, right.qd)
-    u_left = np.concatenate([[0.0], mv.u])
-    u_right = np.append(mv.u, 0.0)
-    np.testing.assert_allclose(left.qdd - right.qdd, qs * (u_left - u_right)[:, None],
-                               rtol=1e-12, atol=1e-12)
+    ex = ExactMove(model, res, FL, FR)
+    t = mv.t[1:-1]
+    h = 1e-7 * float(np.min(np.diff(mv.t)))
+    before = (ex.motion(t - 1e-3 * h)[1] - ex.motion(t - h)[1]) / (h - 1e-3 * h)
+    after = (ex.motion(t + h)[1] - ex.motion(t)[1]) / h
+    scale = np.abs(left.qdd).max()
+    np.testing.assert_allclose(left.qdd[1:-1], before, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(right.qdd[1:-1], after, rtol=0, atol=1e-5 * scale)
+    assert np.abs(left.qdd[1:-1] - right.qdd[1:-1]).max() > 0.1 * scale  # the jumps are real
     assert np.abs(left.qd[[0, -1]]).max() == 0.0
-    assert np.abs(np.diff(mv.u)).max() > 1.0  # the jumps are real
 
 
 def test_exact_move_is_the_motion_and_its_forces_between_grid_points():
