@@ -43,12 +43,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from allocator.backends.banded_ipm.block_cholesky import ArrowSchur
 from allocator.backends.banded_ipm.compiled import JIT as _JIT
 from allocator.errors import NumericalError
 
 __all__ = ["LegRecursionFactor", "complement_basis"]
 
-_SCHUR_FLOOR = 1e-14  # the Schur complement of s, relative to its corner, is kept above this
 _TINY = 1e-300
 
 
@@ -339,7 +339,7 @@ def _solve(C1, C1T, beta, df, e, Bv, R, GD, Dinv, theta, ry, out):  # pragma: no
             out[t, m + j] = w[t, j]
 
 
-class LegRecursionFactor:
+class LegRecursionFactor(ArrowSchur):
     """Factor of the arrow matrix ``[[N, k], [k^T, kappa]]`` by the leg-space recursion.
 
     ``op`` is a :class:`~allocator.backends.banded_ipm.leg_kernels.LegKernelOperator` whose
@@ -383,23 +383,10 @@ class LegRecursionFactor:
             k = np.empty((T, op.p))
             k[:, m:] = ks_q
             k[:, :m] = np.matmul(op.C1T, ks_x[:, :, None])[:, :, 0]
-            self.k = k
-            self.v = self._solve_k(k)
-            self.sigma = float(kappa) - float(np.sum(k * self.v))
-            floor = _SCHUR_FLOOR * max(abs(float(kappa)), 1e-300)
-            if not self.sigma > floor:
-                self.sigma = floor + max(self.sigma, 0.0)
+            self._eliminate(k, float(kappa))
 
     def _solve_k(self, rhs: np.ndarray) -> np.ndarray:
         out = np.empty(self.shape)
         _solve(self._op.C1, self._op.C1T, *self._parts, np.ascontiguousarray(rhs, dtype=float),
                out)
         return out
-
-    def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
-        """``(dy, ds)`` with ``A^T D A (dy, ds) = (ry, rs)``; ``ry`` ``(T, p)``."""
-        u = self._solve_k(ry)
-        if not self.has_s:
-            return u, 0.0
-        ds = (rs - float(np.sum(self.k * u))) / self.sigma
-        return u - self.v * ds, ds

@@ -14,7 +14,7 @@ import numpy as np
 from ...errors import NumericalError
 from .compiled import JIT as _JIT
 
-__all__ = ["BlockFactor", "btchol", "btchol_blas", "btsolve"]
+__all__ = ["ArrowSchur", "BlockFactor", "btchol", "btchol_blas", "btsolve"]
 
 _MAX_REG_RAISES = 8  # a factor that needs more than 1e16 x its regularisation is hopeless
 _SCHUR_FLOOR = 1e-14  # the Schur complement of s, relative to its corner, is kept above this
@@ -172,7 +172,29 @@ def btsolve(L, WT, sc, rhs, out):  # pragma: no cover - compiled
 
 
 
-class BlockFactor:
+class ArrowSchur:
+    """Elimination of the arrow column ``k`` (corner ``kappa``) of the global scalar through the
+    factor's ``_solve_k``: one extra right-hand side, ``sigma = kappa - k^T K^-1 k`` kept above
+    :data:`_SCHUR_FLOOR` of the corner. Subclasses set ``has_s`` and call :meth:`_eliminate`."""
+
+    def _eliminate(self, k: np.ndarray, kappa: float) -> None:
+        self.k = k
+        self.v = self._solve_k(k)
+        self.sigma = kappa - float(np.sum(k * self.v))
+        floor = _SCHUR_FLOOR * max(abs(kappa), 1e-300)
+        if not self.sigma > floor:
+            self.sigma = floor + max(self.sigma, 0.0)
+
+    def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
+        """``(dy, ds)`` with ``[[K, k], [k^T, kappa]] (dy, ds) = (ry, rs)``."""
+        u = self._solve_k(ry)
+        if not self.has_s:
+            return u, 0.0
+        ds = (rs - float(np.sum(self.k * u))) / self.sigma
+        return u - self.v * ds, ds
+
+
+class BlockFactor(ArrowSchur):
     """Regularised block Cholesky factor of the arrow matrix ``[[K, k], [k^T, kappa]]``.
 
     ``K`` is Jacobi-scaled to unit diagonal, so ``reg`` is relative; it is raised a
@@ -208,23 +230,11 @@ class BlockFactor:
         self.delta = delta
         self.has_s = has_s
         if has_s:
-            self.k = k
-            self.v = self._solve_k(k)
-            self.sigma = kappa - float(np.sum(k * self.v))
-            floor = _SCHUR_FLOOR * max(abs(kappa), 1e-300)
-            if not self.sigma > floor:
-                self.sigma = floor + max(self.sigma, 0.0)
+            self._eliminate(k, kappa)
 
     def _solve_k(self, rhs: np.ndarray) -> np.ndarray:
         out = np.empty(self.shape)
         btsolve(self.L, self.WT, self.sc, np.ascontiguousarray(rhs), out)
         return out
-
-    def solve(self, ry: np.ndarray, rs: float) -> tuple[np.ndarray, float]:
-        u = self._solve_k(ry)
-        if not self.has_s:
-            return u, 0.0
-        ds = (rs - float(np.sum(self.k * u))) / self.sigma
-        return u - self.v * ds, ds
 
 
